@@ -1,11 +1,13 @@
 """The compiled closed loop: controller every dt with zero-order hold, fixed-step plant integration.
 
-Everything inside :func:`run_loop` is allocation-free after its prologue. Optional features (gust,
-disturbance, actuator limits, RK4, reference signals for the controller) are passed as ``None``
-when off: numba compiles one specialisation per combination and prunes the dead branches, so a
-plain run pays for nothing it does not use. u_m(t) arrives pre-sampled on the integration grid, so
-any user signal runs at compiled speed. The plant state x, the reference state x_m and the gust
-distance d_g of (2.9) are integrated together.
+Everything inside :func:`run_loop` is allocation-free after its prologue. The optional plant-side
+features (gust, disturbance, actuator limits, RK4) are always passed as arrays and switched by
+runtime flags: one machine-code specialisation per controller serves every plant and option set, so
+a study that mixes them compiles each controller once (each specialisation costs 7-16 s cold), and
+a switched-off feature costs one predictable branch per step. Only the reference signals for the
+controller are ``None`` for the controllers that do not read them (fixed per controller).
+u_m(t) arrives pre-sampled on the integration grid, so any user signal runs at compiled speed. The
+plant state x, the reference state x_m and the gust distance d_g of (2.9) are integrated together.
 
 Status codes returned: 0 finished, 1 a state left the finite/bounded region, 2 an input did.
 """
@@ -61,11 +63,12 @@ def _nl(code, v):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
-def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, dx, dxm):
+def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, gust_on, dist_on, dx, dxm):
     """Dx = A x + f(x, t) + B u + d(t), dxm = A_m x_m + B_m u_m; returns d_g' (airspeed after onset).
 
-    ``gust`` is None or (vector, [_, U_ds, H, V0, onset, velocity_index, airspeed_offset]);
-    ``dist`` is None or (vector, [start, stop]).
+    ``gust`` is (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]);
+    ``dist`` is (vector, [enabled, start, stop]); ``gust_on``/``dist_on`` are their flags, read once
+    per run by the caller.
     """
     n = x.shape[0]
     for i in range(n):
@@ -75,8 +78,8 @@ def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, dx, dxm
     for k in range(nl_coef.shape[0]):
         dx[nl_state[k]] += nl_coef[k] * _nl(nl_fun[k], x[nl_of[k]])
     ddg = 0.0
-    if gust is not None:
-        gvec, gpar = gust
+    gvec, gpar = gust
+    if gust_on:
         H = gpar[2]
         if d_g >= 0.0 and d_g <= 2.0 * H:
             shape = gpar[1] / (2.0 * gpar[3]) * (1.0 - np.cos(np.pi * d_g / H))
@@ -84,9 +87,9 @@ def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, dx, dxm
                 dx[i] += shape * gvec[i]
         if t >= gpar[4]:
             ddg = gpar[6] + x[int(gpar[5])]
-    if dist is not None:
-        dvec, dpar = dist
-        if t >= dpar[0] and t < dpar[1]:
+    dvec, dpar = dist
+    if dist_on:
+        if t >= dpar[1] and t < dpar[2]:
             for i in range(n):
                 dx[i] += dvec[i]
     return ddg
@@ -125,7 +128,7 @@ def run_loop(
     [x_m, x_m', x_m''] (x_m'' = A_m x_m' + B_m u_m', u_m' by backward difference of the samples,
     0 at t = 0; computed only when ``second``, else left 0) and the plant state x (the robust
     controller reads neither).
-    ``limits`` is None or (saturation, rate).
+    ``limits`` is (enabled, saturation, rate), enabled a bool.
     ``rk4`` False: Euler reads u_m at t_k + s h (``substeps`` rows of ``um_table`` per sample);
     True: RK4 reads t_k + j h / 2 (``2 substeps`` rows per sample); h = dt / substeps.
 
@@ -151,6 +154,9 @@ def run_loop(
     u, ucmd = np.zeros(m), np.zeros(m)
     h = dt / substeps
     per = 2 * substeps if rk4 else substeps
+    gust_on = gust[1][0] != 0.0
+    dist_on = dist[1][0] != 0.0
+    lim_on, u_sat, u_rate = limits
     for k in range(n_steps + 1):
         t = k * dt
         for i in range(m):
@@ -171,8 +177,7 @@ def run_loop(
             controller_step(kind, cparams, cstate, t, dt, e, y, ym, xm_signals, x, ucmd)
         else:
             controller_step(kind, cparams, cstate, t, dt, e, y, ym, nothing, nothing, ucmd)
-        if limits is not None:
-            u_sat, u_rate = limits
+        if lim_on:
             for i in range(m):
                 du = min(max(ucmd[i] - u[i], -u_rate[i] * dt), u_rate[i] * dt)
                 u[i] = min(max(u[i] + du, -u_sat[i]), u_sat[i])
@@ -195,31 +200,84 @@ def run_loop(
         for s in range(substeps):
             ts = t + s * h
             if not rk4:
-                g1 = _derivative(x, xm, d_g, u, um_table, k * per + s, ts, A, B, Am, Bm, nl, gust, dist, k1, m1)
+                g1 = _derivative(
+                    x, xm, d_g, u, um_table, k * per + s, ts, A, B, Am, Bm, nl, gust, dist, gust_on, dist_on, k1, m1
+                )
                 for i in range(n):
                     x[i] += h * k1[i]
                     xm[i] += h * m1[i]
                 d_g += h * g1
             else:
                 r = k * per + 2 * s
-                g1 = _derivative(x, xm, d_g, u, um_table, r, ts, A, B, Am, Bm, nl, gust, dist, k1, m1)
+                g1 = _derivative(x, xm, d_g, u, um_table, r, ts, A, B, Am, Bm, nl, gust, dist, gust_on, dist_on, k1, m1)
                 for i in range(n):
                     xt[i] = x[i] + 0.5 * h * k1[i]
                     xmt[i] = xm[i] + 0.5 * h * m1[i]
                 g2 = _derivative(
-                    xt, xmt, d_g + 0.5 * h * g1, u, um_table, r + 1, ts + 0.5 * h, A, B, Am, Bm, nl, gust, dist, k2, m2
+                    xt,
+                    xmt,
+                    d_g + 0.5 * h * g1,
+                    u,
+                    um_table,
+                    r + 1,
+                    ts + 0.5 * h,
+                    A,
+                    B,
+                    Am,
+                    Bm,
+                    nl,
+                    gust,
+                    dist,
+                    gust_on,
+                    dist_on,
+                    k2,
+                    m2,
                 )
                 for i in range(n):
                     xt[i] = x[i] + 0.5 * h * k2[i]
                     xmt[i] = xm[i] + 0.5 * h * m2[i]
                 g3 = _derivative(
-                    xt, xmt, d_g + 0.5 * h * g2, u, um_table, r + 1, ts + 0.5 * h, A, B, Am, Bm, nl, gust, dist, k3, m3
+                    xt,
+                    xmt,
+                    d_g + 0.5 * h * g2,
+                    u,
+                    um_table,
+                    r + 1,
+                    ts + 0.5 * h,
+                    A,
+                    B,
+                    Am,
+                    Bm,
+                    nl,
+                    gust,
+                    dist,
+                    gust_on,
+                    dist_on,
+                    k3,
+                    m3,
                 )
                 for i in range(n):
                     xt[i] = x[i] + h * k3[i]
                     xmt[i] = xm[i] + h * m3[i]
                 g4 = _derivative(
-                    xt, xmt, d_g + h * g3, u, um_table, r + 2, ts + h, A, B, Am, Bm, nl, gust, dist, k4, m4
+                    xt,
+                    xmt,
+                    d_g + h * g3,
+                    u,
+                    um_table,
+                    r + 2,
+                    ts + h,
+                    A,
+                    B,
+                    Am,
+                    Bm,
+                    nl,
+                    gust,
+                    dist,
+                    gust_on,
+                    dist_on,
+                    k4,
+                    m4,
                 )
                 for i in range(n):
                     x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
