@@ -1,7 +1,8 @@
 """The ``risefly`` command line.
 
 ``risefly simulate [SCENARIO] [flags]`` runs one closed-loop simulation and prints its metrics;
-``risefly tune [SCENARIO]`` self-tunes the robust gains, freezes them and re-runs.
+``risefly tune [SCENARIO]`` self-tunes the robust gains, freezes them and re-runs;
+``risefly reproduce`` runs every study of the thesis and writes the side-by-side report.
 Exit codes: 0 success, 2 bad input (one line on stderr), 1 failure at run time (e.g. divergence).
 """
 
@@ -236,6 +237,40 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Run ``risefly reproduce``: every study of Chapters 3-7 (or ``--only``), report in ``--out``."""
+    from risefly.report import reproduce
+    from risefly.studies import load_catalog
+
+    if args.list:
+        catalog = load_catalog()
+        for s in catalog.studies:
+            print(f"{s.id:<30} chapter {s.chapter:<7} {s.kind:<15} {s.title}")
+        return 0
+    outcome = reproduce(args.out, args.only, args.quick, progress=not args.no_progress)
+    c = outcome.summary["counts"]
+    if args.json:
+        print(json.dumps({"report": str(outcome.path), "complete": outcome.complete, "counts": c}))
+    else:
+        slow = c["slowest_study"]
+        lines = [
+            "",
+            f"{c['within_10pct']} of {c['reproduced_cells']} reproduced table cells within 10 % of the thesis "
+            f"({c['beyond_10pct']} beyond, each with its reason); {c['hardware_cells']} hardware cells shown "
+            "beside simulated experiments",
+            f"{c['simulations']} simulations, {c['figures']} figures; slowest study: "
+            + (f"{slow['id']} ({slow['seconds']:.1f} s)" if slow else "-"),
+            f"total {outcome.summary['total_s']:.1f} s; report: {outcome.path / 'index.html'}",
+        ]
+        if c["failed_studies"]:
+            lines.append(f"FAILED studies (see the report): {', '.join(c['failed_studies'])}")
+        print("\n".join(lines))
+    if not outcome.complete:
+        sys.stderr.write(f"risefly: interrupted: the partial report is in {outcome.path} (marked incomplete)\n")
+        return 130
+    return 1 if c["failed_studies"] else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``risefly`` command."""
     parser = _Parser(prog="risefly", description="Robust output-only flight control for uncertain aircraft.")
@@ -282,6 +317,14 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--out", help="write the scenario with the tuned gains to this TOML file")
     tune.add_argument("--json", action="store_true", help="print one JSON object")
     tune.set_defaults(func=cmd_tune)
+    rep = sub.add_parser("reproduce", help="run every study of the thesis; write a report beside its numbers")
+    rep.add_argument("--out", default="risefly-report", help="report directory (default: risefly-report)")
+    rep.add_argument("--only", help="comma-separated chapters (3..7, beyond) or study ids (see --list)")
+    rep.add_argument("--quick", action="store_true", help="smoke test: 20 robustness draws, low-resolution figures")
+    rep.add_argument("--list", action="store_true", help="list the studies and exit")
+    rep.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
+    rep.add_argument("--json", action="store_true", help="print one JSON object (report path, counts)")
+    rep.set_defaults(func=cmd_reproduce)
     return parser
 
 

@@ -1,0 +1,155 @@
+"""``risefly reproduce``: run the catalogue of studies and write the report atomically.
+
+The report is built in a hidden sibling directory and moved into place only when every selected
+study has run, so ``DIR/index.html`` is never a half-written report. An interrupted run (Ctrl-C)
+writes what it had computed to ``DIR.incomplete/`` with the page and ``summary.json`` marked
+incomplete, and leaves ``DIR`` as it was.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+from risefly.errors import InputError, RiseflyError
+from risefly.report.html import write_report
+from risefly.studies.catalog import load_catalog
+from risefly.studies.results import StudyResult
+from risefly.studies.runners import run_study
+
+
+@dataclass
+class ReproduceOutcome:
+    """Where the report went and what it says."""
+
+    path: Path
+    complete: bool
+    summary: dict[str, Any]
+
+
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def _prepare(out: Path) -> Path:
+    """Check ``out`` can take a report and create the hidden build directory beside it."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file; give a directory for the report")
+    if out.is_dir() and any(out.iterdir()) and not (out / "summary.json").exists():
+        raise InputError(f"--out {out} is a non-empty directory that is not a risefly report; choose another --out")
+    build = out.parent / f".{out.name}.partial-{os.getpid()}"
+    try:
+        if build.exists():
+            shutil.rmtree(build)
+        build.mkdir(parents=True)
+        (build / ".write-test").write_text("", encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot write the report to --out {out}: {exc.strerror or exc}; choose a writable directory")
+    return build
+
+
+def _swap_in(build: Path, dest: Path) -> None:
+    if dest.exists():
+        shutil.rmtree(dest)
+    build.rename(dest)
+
+
+def _progress(total: int, desc: str, enabled: bool, stream: TextIO):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=f"{desc:>28}", unit="sim", file=stream, disable=not enabled, leave=True, ncols=90)
+
+
+def reproduce(
+    out: str | Path = "risefly-report",
+    only: str | None = None,
+    quick: bool = False,
+    progress: bool = True,
+    stream: TextIO | None = None,
+) -> ReproduceOutcome:
+    """Run the thesis' studies (all, or those picked by ``only``) and write the report.
+
+    Parameters
+    ----------
+    out : str or Path
+        Report directory (``index.html``, ``figures/``, ``tables/``, ``summary.json``).
+    only : str, optional
+        Comma-separated chapters (``3`` ... ``7``, ``beyond``) or study ids.
+    quick : bool
+        Smoke-test mode (fewer robustness draws, low-resolution figures).
+    progress : bool
+        Show a progress bar per study on ``stream``.
+    stream : text stream, optional
+        Where progress goes (default stderr).
+
+    Returns
+    -------
+    ReproduceOutcome
+        ``complete`` is False when the run was interrupted; the report then sits in
+        ``<out>.incomplete``.
+    """
+    stream = stream or sys.stderr
+    out = Path(out)
+    catalog = load_catalog()
+    studies = catalog.select(only)
+    build = _prepare(out)
+    started = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    t_all = time.perf_counter()
+    results: list[StudyResult] = []
+    interrupted = False
+    try:
+        for study in studies:
+            t0 = time.perf_counter()
+            with _progress(study.simulations, study.id, progress, stream) as bar:
+                try:
+                    result = run_study(study, catalog, build, bar.update, quick)
+                except (RiseflyError, ValueError, ArithmeticError) as exc:  # the rest of the report still runs
+                    result = StudyResult(study.id, study.chapter, study.title, error=f"{type(exc).__name__}: {exc}")
+            result.seconds = time.perf_counter() - t0
+            results.append(result)
+    except KeyboardInterrupt:
+        interrupted = True
+    total = time.perf_counter() - t_all
+    note = (
+        f"INTERRUPTED after {len(results)} of {len(studies)} studies: this report is incomplete."
+        if interrupted
+        else f"{len(results)} studies" + (" (quick mode: fewer robustness draws)" if quick else "")
+    )
+    meta = {
+        "complete": not interrupted,
+        "quick": quick,
+        "only": only,
+        "started": started,
+        "total_s": total,
+        "version": _version(),
+        "machine": _machine(),
+        "note": note,
+        "selected_studies": [s.id for s in studies],
+    }
+    (build / ".write-test").unlink(missing_ok=True)
+    summary = write_report(build, results, meta)
+    dest = out if not interrupted else out.parent / f"{out.name}.incomplete"
+    _swap_in(build, dest)
+    return ReproduceOutcome(dest, not interrupted, summary)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("risefly")
+    except PackageNotFoundError:  # running from a source tree
+        return "source"

@@ -1,0 +1,334 @@
+"""Run one study of the catalogue: simulations, figures and the tables set beside the thesis.
+
+One runner per study kind; all of them go through the compiled engine
+(:func:`risefly.engine.simulate`) and the shipped scenarios, so a study is exactly what
+``risefly simulate SCENARIO`` with the same overrides would run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from risefly.actuators import osprey_limits, twin_rotor_limits
+from risefly.engine import simulate
+from risefly.metrics import Metrics, average_metrics, compute_metrics
+from risefly.record import SimulationRecord
+from risefly.scenario import Scenario, deep_update, load_scenario
+from risefly.studies.catalog import Catalog, Study
+from risefly.studies.results import Cell, FigureResult, ResultTable, StudyResult
+from risefly.studies.robustness import robustness_runs
+from risefly.thesis import TABLE_7_2_ROWS, table_7_2_initial_states
+
+Tick = Callable[[int], None]
+
+#: Table 7.2 metric keys (published.toml) -> (row label, Metrics attribute, reads the input).
+PER_CONTROLLER_METRICS = {
+    "ss": ("avg. max SS error", "ss_error", False),
+    "rms": ("avg. RMS error", "rms_error", False),
+    "urms": ("avg. RMS input", "rms_input", True),
+    "estd": ("error std", "std_error", False),
+    "ustd": ("input std", "std_input", True),
+}
+
+
+def _reason(tab: Mapping[str, Any], metric: str, row: str, column: str) -> str:
+    """First ``reasons`` rule of the table whose given keys all match, else its ``reason``."""
+    here = {"metric": metric, "row": row, "column": column}
+    for rule in tab.get("reasons", []):
+        if all(here[k] == rule[k] for k in ("metric", "row", "column") if k in rule):
+            return str(rule["text"])
+    return str(tab.get("reason", ""))
+
+
+def _describe(sc: Scenario, overrides: Mapping[str, Any]) -> str:
+    text = f"Scenario `{sc.name}`: {sc.description}"
+    if overrides:
+        text += f" Overrides: {json.dumps(overrides, sort_keys=True)}."
+    return text
+
+
+class _Context:
+    """Shared state of one study run: the scenario loader, timing and the progress tick."""
+
+    def __init__(self, study: Study, tick: Tick) -> None:
+        self.study = study
+        self.tick = tick
+        self.simulate_s = 0.0
+        self.simulations = 0
+        self.draws = study.draws
+        self.failures: list[str] = []
+
+    def scenario(self, extra: Mapping[str, Any] | None = None) -> Scenario:
+        ov = deep_update(dict(self.study.overrides), dict(extra or {}))
+        return load_scenario(self.study.scenario, ov)
+
+    def simulate(self, sc: Scenario, x0: object = None) -> SimulationRecord:
+        rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0 if x0 is None else x0, sc.options)
+        self.simulate_s += rec.simulate_s
+        self.simulations += 1
+        if not rec.ok:
+            self.failures.append(f"{sc.controller.name}: {rec.failure}")
+        self.tick(1)
+        return rec
+
+
+def _weighted_metrics(rec: SimulationRecord, sc: Scenario) -> Metrics:
+    """Metrics with J weighted by the controller's own Q, R when it has them (4.7), else the scenario's."""
+    Q = getattr(sc.controller, "Q", sc.Q)
+    R = getattr(sc.controller, "R", sc.R)
+    return compute_metrics(rec, Q, R)
+
+
+def _metric_value(m: Metrics, metric: str, rec: SimulationRecord) -> float:
+    if metric == "J_sum":  # the thesis' J is the sum over samples (README: Table 4.3)
+        return m.J / rec.dt
+    if metric == "mse_mean":
+        return m.mse_mean
+    raise ValueError(f"unknown sweep metric {metric}")
+
+
+def _initial_states(ctx: _Context, catalog: Catalog) -> tuple[dict, list[ResultTable], list[Cell]]:
+    study = ctx.study
+    runs: dict[str, list[SimulationRecord]] = {}
+    averages: dict[str, Metrics] = {}
+    per_run_s: dict[str, float] = {}
+    for name in study.controllers:
+        sc = ctx.scenario({"controller": {"name": name}})
+        before = ctx.simulate_s
+        recs = [ctx.simulate(sc, x0) for x0 in table_7_2_initial_states(sc.plant.n)]
+        per_run_s[name] = (ctx.simulate_s - before) / len(recs)
+        runs[name] = recs
+        averages[name] = average_metrics([compute_metrics(r) for r in recs if r.e.shape[0] > 0])
+    tables = []
+    units = dict(zip(sc.plant.outputs, sc.plant.output_units, strict=False))
+    in_units = dict(zip(sc.plant.inputs, sc.plant.input_units, strict=False))
+    for tab in study.tables:
+        pub = catalog.published[tab["published"]]
+        kind = "beyond" if tab.get("beyond") else "simulation"
+        table = ResultTable(str(tab["id"]), str(tab.get("title", "")))
+        if tab.get("layout") == "per_controller":
+            for key, (label, attr, is_input) in PER_CONTROLLER_METRICS.items():
+                for row, (output, inp) in TABLE_7_2_ROWS.items():
+                    signal = inp if is_input else output
+                    for name in study.controllers:
+                        col = pub["controller"].index(name)
+                        ours = getattr(averages[name], attr)[signal]
+                        table.cells.append(
+                            Cell(
+                                table.id,
+                                f"{label}: {row} ({signal})",
+                                name,
+                                float(pub[f"{key}_{row}"][col]),
+                                ours,
+                                kind,
+                                _reason(tab, key, row, name),
+                                (in_units if is_input else units).get(signal, ""),
+                            )
+                        )
+        else:
+            names = catalog.rows[tab["rows"]]
+            for output, thesis in zip(names, pub[tab["key"]], strict=True):
+                name = study.controllers[0]
+                ours = getattr(averages[name], tab["metric"])[output]
+                cell = Cell(table.id, output, name, float(thesis), ours, kind, "", units.get(output, ""))
+                cell.reason = _reason(tab, tab["key"], output, name)
+                table.cells.append(cell)
+        tables.append(table)
+    timing: list[Cell] = []
+    if study.timing:
+        pub = catalog.published[study.timing["published"]]
+        for name in study.controllers:
+            col = pub["controller"].index(name)
+            timing.append(
+                Cell(
+                    "7.2-time",
+                    "execution time per run",
+                    name,
+                    float(pub[study.timing["key"]][col]),
+                    per_run_s[name],
+                    "timing",
+                    "thesis: MATLAB/Simulink on a 2015 computer; risefly: compiled loop on this machine",
+                    "s",
+                )
+            )
+        tables.append(ResultTable("7.2-time", "Execution time of one 10 s run (thesis seconds vs ours)", timing))
+    return runs, tables, timing
+
+
+def _sweep(ctx: _Context, catalog: Catalog) -> ResultTable:
+    study = ctx.study
+    tab = study.tables[0]
+    pub = catalog.published[tab["published"]]
+    kind = "hardware" if tab.get("hardware") else "simulation"
+    table = ResultTable(str(tab["id"]), str(tab.get("title", "")))
+    column = {"J_sum": "J", "mse_mean": "MSE"}[tab["metric"]]
+    for case, thesis in zip(study.cases, pub[tab["key"]], strict=True):
+        sc = ctx.scenario({"controller": case["controller"]})
+        rec = ctx.simulate(sc)
+        value = _metric_value(_weighted_metrics(rec, sc), tab["metric"], rec) if rec.ok else math.nan
+        label = str(case["label"])
+        table.cells.append(
+            Cell(table.id, label, column, float(thesis), value, kind, _reason(tab, tab["key"], label, column))
+        )
+    return table
+
+
+def _compare(ctx: _Context, catalog: Catalog) -> tuple[dict[str, SimulationRecord], list[ResultTable]]:
+    study = ctx.study
+    records: dict[str, SimulationRecord] = {}
+    for spec in study.controllers:
+        sc = ctx.scenario({"controller": dict(spec)})
+        records[str(spec["name"])] = ctx.simulate(sc)
+    tables = []
+    for tab in study.tables:
+        pub = catalog.published[tab["published"]]
+        kind = "hardware" if tab.get("hardware") else "simulation"
+        table = ResultTable(str(tab["id"]), str(tab.get("title", "")))
+        for name, rec in records.items():
+            col = pub["controller"].index(name)
+            value = compute_metrics(rec).mse_mean if rec.ok else math.nan
+            table.cells.append(
+                Cell(
+                    table.id,
+                    name,
+                    "MSE",
+                    float(pub[tab["key"]][col]),
+                    value,
+                    kind,
+                    _reason(tab, tab["key"], name, "MSE"),
+                )
+            )
+        tables.append(table)
+    return records, tables
+
+
+#: published.toml keys of Tables 3.1 / 3.4 -> (input index, "sat" or "rate") of risefly's limits.
+_LIMIT_KEYS = {
+    "thrust_sat_N": (1, "saturation", "N"),
+    "thrust_rate_N_per_s": (1, "rate", "N/s"),
+    "surface_sat_deg": (0, "saturation", "deg"),
+    "surface_rate_deg_per_s": (0, "rate", "deg/s"),
+    "main_motor_V": (0, "saturation", "V"),
+    "tail_motor_V": (1, "saturation", "V"),
+}
+
+
+def _limits_tables(study: Study, catalog: Catalog) -> list[ResultTable]:
+    tables = []
+    for tab in study.tables:
+        limits = osprey_limits() if tab["plant"] == "osprey" else twin_rotor_limits()
+        table = ResultTable(str(tab["id"]), str(tab.get("title", "")))
+        for key, value in catalog.published[tab["published"]].items():
+            if key in _LIMIT_KEYS:
+                idx, what, unit = _LIMIT_KEYS[key]
+                ours = float(getattr(limits, what)[idx])
+                reason = ""
+                if key.startswith("surface"):  # elevator, aileron and rudder share one published limit
+                    same = getattr(limits, what)[[0, 2, 3]]
+                    ours = float(same[0]) if np.all(same == same[0]) else math.nan
+                table.cells.append(Cell(table.id, key, "limit", float(value), ours, "setting", reason, unit))
+            else:  # rig output-rate limits: a property of the rig, not an actuator limit risefly applies
+                table.cells.append(
+                    Cell(table.id, key, "limit", float(value), None, "setting", "a sensor/rig range, not applied", "")
+                )
+        tables.append(table)
+    return tables
+
+
+def _robustness(ctx: _Context) -> tuple[dict[str, Any], list[ResultTable]]:
+    study = ctx.study
+    draws = ctx.draws
+    results = robustness_runs(study.scenario, study.controllers, study.spread, draws, study.seed, ctx.tick)
+    ctx.simulations += draws * len(study.controllers)
+    table = ResultTable(
+        f"{study.id}",
+        f"Worst-axis relative RMS error over {draws} plants with A, B perturbed by +-{100 * study.spread:g} %",
+    )
+    for name, res in results.items():
+        ok = res.scores[np.isfinite(res.scores)]
+        for column, value in (
+            ("median", float(np.median(ok)) if ok.size else math.nan),
+            ("95th percentile", float(np.percentile(ok, 95)) if ok.size else math.nan),
+            ("worst", float(ok.max()) if ok.size else math.nan),
+            ("diverged (of draws)", float(res.diverged)),
+        ):
+            table.cells.append(Cell(table.id, name, column, None, value, "beyond"))
+        ctx.simulate_s += res.simulate_s
+    return results, [table]
+
+
+def run_study(
+    study: Study, catalog: Catalog, directory: Path, tick: Tick | None = None, quick: bool = False
+) -> StudyResult:
+    """Run ``study``; write its figures under ``directory / "figures"``.
+
+    Parameters
+    ----------
+    study : Study
+    catalog : Catalog
+        Supplies the published tables and row maps.
+    directory : Path
+        The report directory being written.
+    tick : callable, optional
+        Called with the number of simulations just finished (progress).
+    quick : bool
+        Smoke-test mode: robustness studies use at most 20 draws, figures a lower resolution.
+
+    Returns
+    -------
+    StudyResult
+    """
+    from risefly.report.figures import draw
+
+    ctx = _Context(study, tick or (lambda k: None))
+    ctx.draws = min(study.draws, 20) if quick else study.draws
+    result = StudyResult(study.id, study.chapter, study.title, simulated_experiment=study.simulated_experiment)
+    data: dict[str, Any] = {}
+    if study.kind == "run":
+        sc = ctx.scenario()
+        data["record"] = ctx.simulate(sc)
+        result.description = _describe(sc, study.overrides)
+    elif study.kind == "initial_states":
+        data["runs"], result.tables, _ = _initial_states(ctx, catalog)
+        result.description = _describe(ctx.scenario(), study.overrides) + (
+            " Five runs per controller from x^i(0) = (i - 1) 1, i = 1..5 (7.1), x_m(0) = 0; averages over the runs."
+        )
+    elif study.kind == "sweep":
+        result.tables = [_sweep(ctx, catalog)]
+        result.description = _describe(ctx.scenario(), study.overrides)
+    elif study.kind == "compare":
+        data["records"], result.tables = _compare(ctx, catalog)
+        result.description = _describe(ctx.scenario(), study.overrides)
+    elif study.kind == "robustness":
+        data["robustness"], result.tables = _robustness(ctx)
+        result.description = (
+            _describe(ctx.scenario(), study.overrides)
+            + f" Every entry of A and B is scaled by an independent factor uniform in [1 - {study.spread:g},"
+            f" 1 + {study.spread:g}] (zeros stay zero), seed {study.seed}; every controller is designed on the"
+            " NOMINAL model (D, the LQR gain, MacKunis' estimate B-hat) and flies all the perturbed plants."
+        )
+    elif study.kind == "limits":
+        result.tables = _limits_tables(study, catalog)
+        result.description = "The limits risefly applies in its limits mode (`--limits`), beside the thesis' tables."
+    elif study.kind == "sign_functions":
+        data["tanh_gain"] = study.tanh_gain
+        result.description = f"Sgn(e) of (3.17) and tanh({study.tanh_gain:g} e), used on the rig (Sec. 3.5)."
+    figdir = directory / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    for fig in study.figures:
+        name = f"fig_{fig['id'].replace('.', '_')}.png"
+        draw(fig, data, figdir / name, dpi=60 if quick else 90)
+        result.figures.append(FigureResult(str(fig["id"]), f"figures/{name}", str(fig.get("caption", ""))))
+    result.simulations = ctx.simulations
+    result.simulate_s = ctx.simulate_s
+    if ctx.failures:
+        result.error = "; ".join(ctx.failures[:3]) + (
+            f" (+{len(ctx.failures) - 3} more)" if len(ctx.failures) > 3 else ""
+        )
+    return result
