@@ -1,5 +1,7 @@
-"""Write the report: ``index.html`` (self-contained page, figures beside it), ``tables/*.csv`` and
-``summary.json`` (every table cell: thesis, ours, deviation, kind, reason).
+"""Write the report: ``index.html``, ``tables/*.csv`` and ``summary.json``.
+
+``index.html`` is self-contained (figures as PNG files beside it); ``summary.json`` has every table
+cell: thesis, ours, deviation, kind and reason.
 
 Every value cell of the HTML tables carries ``data-table``, ``data-row``, ``data-column``,
 ``data-thesis`` and ``data-ours`` attributes, so that the page and ``summary.json`` can be checked

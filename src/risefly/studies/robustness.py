@@ -10,14 +10,15 @@ counted.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from risefly.engine import simulate
 from risefly.models.plant import Plant
-from risefly.scenario import load_scenario
+from risefly.scenario import deep_update, load_scenario
 
 
 @dataclass
@@ -69,6 +70,7 @@ def robustness_runs(
     draws: int,
     seed: int,
     tick: Callable[[int], None] | None = None,
+    overrides: Mapping[str, Any] | None = None,
 ) -> dict[str, RobustnessResult]:
     """Run every controller of ``controllers`` on the same ``draws`` perturbed plants.
 
@@ -82,6 +84,8 @@ def robustness_runs(
         See :func:`perturbed_plants`.
     tick : callable, optional
         Called with 1 after each simulation.
+    overrides : mapping, optional
+        Scenario overrides applied before the controller is switched (e.g. ``{"x0": 0.0}``).
 
     Returns
     -------
@@ -89,11 +93,12 @@ def robustness_runs(
         Controller name -> :class:`RobustnessResult`.
     """
     tick = tick or (lambda k: None)
-    nominal = load_scenario(scenario)
+    base = dict(overrides or {})
+    nominal = load_scenario(scenario, base)
     plants = perturbed_plants(nominal.plant, spread, draws, seed)
     results = {}
     for name in controllers:
-        sc = load_scenario(scenario, {"controller": {"name": name}})
+        sc = load_scenario(scenario, deep_update(dict(base), {"controller": {"name": name}}))
         scores = np.empty(draws)
         elapsed = 0.0
         for i, plant in enumerate(plants):

@@ -244,7 +244,9 @@ def _limits_tables(study: Study, catalog: Catalog) -> list[ResultTable]:
 def _robustness(ctx: _Context) -> tuple[dict[str, Any], list[ResultTable]]:
     study = ctx.study
     draws = ctx.draws
-    results = robustness_runs(study.scenario, study.controllers, study.spread, draws, study.seed, ctx.tick)
+    results = robustness_runs(
+        study.scenario, study.controllers, study.spread, draws, study.seed, ctx.tick, study.overrides
+    )
     ctx.simulations += draws * len(study.controllers)
     table = ResultTable(
         f"{study.id}",

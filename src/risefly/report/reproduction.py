@@ -57,7 +57,9 @@ def _prepare(out: Path) -> Path:
         build.mkdir(parents=True)
         (build / ".write-test").write_text("", encoding="utf-8")
     except OSError as exc:
-        raise InputError(f"cannot write the report to --out {out}: {exc.strerror or exc}; choose a writable directory")
+        raise InputError(
+            f"cannot write the report to --out {out}: {exc.strerror or exc}; choose a writable directory"
+        ) from None
     return build
 
 
