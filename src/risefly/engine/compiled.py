@@ -165,16 +165,13 @@ def simulate(
     N = opt.n_steps + 1
     n, m = plant.n, plant.m
     R = np.empty((N, 2 * n + 4 * m))  # [x, x_m, y, y_m, u, u_cmd] per row
-    # runtime-flagged features (one compiled specialisation per controller, see engine.kernel)
+    # gust and limits are runtime flags, the disturbance a type-level option (see engine.kernel)
     if opt.limits is None:
         limits = (False, np.full(m, np.inf), np.full(m, np.inf))
     else:
         limits = (True, opt.limits.saturation, opt.limits.rate)
     gust = (cp.gust_vector, cp.gust_params)
-    if dist is None:
-        dist_arg = (np.zeros(n), np.zeros(3))
-    else:
-        dist_arg = (dist.vector, np.array([1.0, dist.start, dist.stop]))
+    dist_arg = None if dist is None else (dist.vector, np.array([dist.start, dist.stop]))
     xm_signals = np.zeros(3 * n) if controller.reads & {"x_m", "x"} else None
     params = controller.params()
     args = (

@@ -1,11 +1,12 @@
 """The compiled closed loop: controller every dt with zero-order hold, fixed-step plant integration.
 
-Everything inside :func:`run_loop` is allocation-free after its prologue. The optional plant-side
-features (gust, disturbance, actuator limits, RK4) are always passed as arrays and switched by
-runtime flags: one machine-code specialisation per controller serves every plant and option set, so
-a study that mixes them compiles each controller once (each specialisation costs 7-16 s cold), and
-a switched-off feature costs one predictable branch per step. Only the reference signals for the
-controller are ``None`` for the controllers that do not read them (fixed per controller).
+Everything inside :func:`run_loop` is allocation-free after its prologue. The optional features
+gust, actuator limits and RK4 are always passed and switched by runtime flags: one machine-code
+specialisation per controller serves every plant and option set, so a study that mixes them
+compiles each controller once (each specialisation costs 7-16 s cold), and a switched-off feature
+costs one predictable branch per step. Two features stay type-level (``None`` when off, pruned at
+compile time): the additive disturbance, whose per-substep time test would cost every run about
+6 % (measured), and the reference signals, fixed per controller.
 u_m(t) arrives pre-sampled on the integration grid, so any user signal runs at compiled speed. The
 plant state x, the reference state x_m and the gust distance d_g of (2.9) are integrated together.
 
@@ -63,12 +64,12 @@ def _nl(code, v):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
-def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, gust_on, dist_on, dx, dxm):
+def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, gust_on, dx, dxm):
     """Dx = A x + f(x, t) + B u + d(t), dxm = A_m x_m + B_m u_m; returns d_g' (airspeed after onset).
 
     ``gust`` is (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]);
-    ``dist`` is (vector, [enabled, start, stop]); ``gust_on``/``dist_on`` are their flags, read once
-    per run by the caller.
+    ``dist`` is None or (vector, [start, stop]); ``gust_on`` is the gust's flag, read once per run by
+    the caller.
     """
     n = x.shape[0]
     for i in range(n):
@@ -87,9 +88,9 @@ def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, gust_on
                 dx[i] += shape * gvec[i]
         if t >= gpar[4]:
             ddg = gpar[6] + x[int(gpar[5])]
-    dvec, dpar = dist
-    if dist_on:
-        if t >= dpar[1] and t < dpar[2]:
+    if dist is not None:
+        dvec, dpar = dist
+        if t >= dpar[0] and t < dpar[1]:
             for i in range(n):
                 dx[i] += dvec[i]
     return ddg
@@ -155,7 +156,6 @@ def run_loop(
     h = dt / substeps
     per = 2 * substeps if rk4 else substeps
     gust_on = gust[1][0] != 0.0
-    dist_on = dist[1][0] != 0.0
     lim_on, u_sat, u_rate = limits
     for k in range(n_steps + 1):
         t = k * dt
@@ -201,7 +201,7 @@ def run_loop(
             ts = t + s * h
             if not rk4:
                 g1 = _derivative(
-                    x, xm, d_g, u, um_table, k * per + s, ts, A, B, Am, Bm, nl, gust, dist, gust_on, dist_on, k1, m1
+                    x, xm, d_g, u, um_table, k * per + s, ts, A, B, Am, Bm, nl, gust, dist, gust_on, k1, m1
                 )
                 for i in range(n):
                     x[i] += h * k1[i]
@@ -209,7 +209,7 @@ def run_loop(
                 d_g += h * g1
             else:
                 r = k * per + 2 * s
-                g1 = _derivative(x, xm, d_g, u, um_table, r, ts, A, B, Am, Bm, nl, gust, dist, gust_on, dist_on, k1, m1)
+                g1 = _derivative(x, xm, d_g, u, um_table, r, ts, A, B, Am, Bm, nl, gust, dist, gust_on, k1, m1)
                 for i in range(n):
                     xt[i] = x[i] + 0.5 * h * k1[i]
                     xmt[i] = xm[i] + 0.5 * h * m1[i]
@@ -229,7 +229,6 @@ def run_loop(
                     gust,
                     dist,
                     gust_on,
-                    dist_on,
                     k2,
                     m2,
                 )
@@ -252,7 +251,6 @@ def run_loop(
                     gust,
                     dist,
                     gust_on,
-                    dist_on,
                     k3,
                     m3,
                 )
@@ -275,7 +273,6 @@ def run_loop(
                     gust,
                     dist,
                     gust_on,
-                    dist_on,
                     k4,
                     m4,
                 )
