@@ -299,3 +299,29 @@ def test_report_renders_in_headless_chromium(quick_report, tmp_path):
     )
     assert shot.exists() and shot.stat().st_size > 50_000  # a rendered page, not a blank one
     page.unlink()
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_the_real_command(tmp_path):
+    """SIGINT to a running `risefly reproduce`, as a user's Ctrl-C: exit 130, no report presented as complete."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "report"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "risefly.cli", "reproduce", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(6.0)  # well inside the run (a warm full run takes ~45 s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert not out.exists()
+    summary = json.loads((tmp_path / "report.incomplete" / "summary.json").read_text())
+    assert summary["complete"] is False
+    assert len(summary["studies"]) < len(summary["selected_studies"])
+    assert not list(tmp_path.glob(".report.partial-*"))
