@@ -36,7 +36,13 @@ class TuneResult:
 
 
 def tune_gains(
-    sc: Scenario, K0: object = 1.0, beta0: object = 1.0, gamma_K: float = 100.0, gamma_beta: float = 100.0
+    sc: Scenario,
+    K0: object = 1.0,
+    beta0: object = 1.0,
+    gamma_K: float = 100.0,
+    gamma_beta: float = 100.0,
+    K_max: object = np.inf,
+    beta_max: object = np.inf,
 ) -> TuneResult:
     """Tune K and beta of the robust controller on scenario ``sc``.
 
@@ -48,6 +54,8 @@ def tune_gains(
         Initial gains of the tuning run.
     gamma_K, gamma_beta : float
         Adaptation rates.
+    K_max, beta_max : float or array_like
+        Ceilings of the tuned gains (projection; default none).
 
     Returns
     -------
@@ -72,6 +80,8 @@ def tune_gains(
         gamma_beta=gamma_beta,
         sign_function=base.sign_function,
         tanh_gain=base.tanh_gain,
+        K_max=K_max,
+        beta_max=beta_max,
     )
     rec = simulate(sc.plant, tuner, sc.reference, sc.x0, sc.options)
     if not rec.ok:

@@ -25,6 +25,11 @@ is away from r = 0, i.e. during transients; the Sgn chatter keeps a slow residua
 rates push a channel past the sampled-data stability limit (K |Omega_ii| dt ~ 2) during the
 tuning run; the tuner detects the divergence and says so.
 
+Optional ceilings ``K_max``, ``beta_max`` project the gains onto a box (K_i <= K_max,i, beta_i <=
+beta_max,i; default none): a tuner that knows the sampled-loop limit K |Omega_ii| dt < 2 only by its
+scale (e.g. from a linearisation, :mod:`risefly.fdm.flight`) stays inside it; the projection keeps
+the adaptive-gain argument intact (the gains stay non-decreasing and bounded).
+
 Sampling: gains updated after each sample (forward Euler), like the integrals of (3.16)-(3.17).
 """
 
@@ -36,12 +41,12 @@ import numpy as np
 from numba import njit
 
 from risefly.controllers.robust import FAST, RobustController
-from risefly.validation import positive_scalar
+from risefly.validation import positive_scalar, positive_vector
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
 def selftuning_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [mode, tanh_gain, D, K0, Lambda, beta0, gamma_K, gamma_beta]
+    # params: [mode, tanh_gain, D, K0, Lambda, beta0, gamma_K, gamma_beta, tau_r, K_max(m), beta_max(m)]
     # state:  [started, e0, int_e, Pi, K(t), beta(t), e_prev, r_filtered]
     m = e.shape[0]
     gk = params[2 + 4 * m]
@@ -74,8 +79,8 @@ def selftuning_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (d
         r = state[1 + 6 * m + i] + a * (r_raw - state[1 + 6 * m + i])  # low-pass: removes the Sgn chatter
         state[1 + 6 * m + i] = r
         state[1 + 5 * m + i] = ei
-        state[1 + 3 * m + i] = k + dt * gk * r * r
-        state[1 + 4 * m + i] = beta + dt * gb * abs(r)
+        state[1 + 3 * m + i] = min(k + dt * gk * r * r, params[5 + 4 * m + i])
+        state[1 + 4 * m + i] = min(beta + dt * gb * abs(r), params[5 + 5 * m + i])
 
 
 class SelfTuningRobustController(RobustController):
@@ -90,6 +95,8 @@ class SelfTuningRobustController(RobustController):
     tau_r : float
         Time constant [s] of the low-pass on the estimated r: the Sgn term makes e alternate at
         half the sampling rate, and that chatter must not drive the gains.
+    K_max, beta_max : float or array_like, optional
+        Ceilings of the tuned gains (projection); default none.
     """
 
     name = "robust_selftuning"
@@ -107,14 +114,20 @@ class SelfTuningRobustController(RobustController):
         tau_r: float = 0.02,
         sign_function: str = "sgn",
         tanh_gain: float = 5.0,
+        K_max: object = np.inf,
+        beta_max: object = np.inf,
     ) -> None:
         super().__init__(D, K, beta, Lambda, sign_function, tanh_gain)
         self.tau_r = positive_scalar(tau_r, "tau_r")
+        self.K_max = positive_vector(K_max, "K_max", self.m)
+        self.beta_max = positive_vector(beta_max, "beta_max", self.m)
         self.gamma_K = positive_scalar(gamma_K, "gamma_K")
         self.gamma_beta = positive_scalar(gamma_beta, "gamma_beta")
 
     def params(self) -> np.ndarray:  # noqa: D102
-        return np.concatenate((super().params(), [self.gamma_K, self.gamma_beta, self.tau_r]))
+        return np.concatenate(
+            (super().params(), [self.gamma_K, self.gamma_beta, self.tau_r], self.K_max, self.beta_max)
+        )
 
     def initial_state(self) -> np.ndarray:  # noqa: D102
         return np.zeros(1 + 7 * self.m)
