@@ -2,7 +2,8 @@
 
 ``risefly simulate [SCENARIO] [flags]`` runs one closed-loop simulation and prints its metrics;
 ``risefly tune [SCENARIO]`` self-tunes the robust gains, freezes them and re-runs;
-``risefly reproduce`` runs every study of the thesis and writes the side-by-side report.
+``risefly reproduce`` runs every study of the thesis and writes the side-by-side report;
+``risefly linearize`` / ``risefly fly`` trim, linearise and fly a JSBSim aircraft.
 Exit codes: 0 success, 2 bad input (one line on stderr), 1 failure at run time (e.g. divergence).
 """
 
@@ -271,6 +272,153 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 1 if c["failed_studies"] else 0
 
 
+def _condition(args: argparse.Namespace):
+    from risefly.fdm import FlightCondition
+
+    return FlightCondition(args.altitude, args.airspeed, args.heading)
+
+
+def _writable(path: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".risefly-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise InputError(f"cannot write to --out {out}: {exc.strerror}") from None
+    return out
+
+
+def cmd_linearize(args: argparse.Namespace) -> int:
+    """Run ``risefly linearize``: trim a JSBSim aircraft, print A, B, C and D, optionally write a plant TOML."""
+    import numpy as np
+
+    from risefly.fdm import JSBSimPlant, linearize
+    from risefly.sdu import sdu_decomposition
+
+    jsb = JSBSimPlant(args.aircraft, _condition(args))
+    trim = jsb.trim()
+    plant = linearize(jsb)
+    D = np.diag(sdu_decomposition(plant.omega).D)
+    payload = {
+        "aircraft": args.aircraft,
+        "trim": trim,
+        "states": list(plant.states),
+        "inputs": list(plant.inputs),
+        "outputs": list(plant.outputs),
+        "state_units": list(plant.state_units),
+        "A": plant.A.tolist(),
+        "B": plant.B.tolist(),
+        "C": plant.C.tolist(),
+        "CB": plant.omega.tolist(),
+        "D": D.tolist(),
+    }
+    if args.out:
+        from risefly.tuning import write_scenario
+
+        data = {k: payload[k] for k in ("states", "inputs", "outputs", "state_units", "A", "B", "C")}
+        data = {"name": f"{args.aircraft}_linear", **data, "input_units": list(plant.input_units)}
+        data["output_units"] = list(plant.output_units)
+        payload["written"] = str(write_scenario(data, args.out))
+    if args.json:
+        print(json.dumps(payload))
+        return 0
+    np.set_printoptions(precision=4, suppress=True, linewidth=140)
+    lines = [
+        f"{args.aircraft} trimmed at {trim['altitude_ft']:g} ft, {trim['airspeed_kt']:g} kt "
+        f"(alpha {trim['alpha_deg']:.2f} deg; commands "
+        + ", ".join(f"{k} {v:+.3f}" for k, v in trim["commands"].items())
+        + f"; pitch trim {trim['pitch_trim_cmd_norm']:+.3f})",
+        f"states  {', '.join(f'{s} [{u}]' for s, u in zip(plant.states, plant.state_units, strict=True))}",
+        f"inputs  {', '.join(plant.inputs)} (normalised commands about trim)",
+        f"outputs {', '.join(plant.outputs)}",
+        f"A =\n{plant.A}",
+        f"B =\n{plant.B}",
+        f"C =\n{plant.C}",
+        f"CB =\n{plant.omega}",
+        f"D = diag({', '.join(f'{d:+g}' for d in D)})  (signs of the leading principal minors of CB)",
+    ]
+    if args.out:
+        lines.append(f"wrote {payload['written']}  (use it: risefly simulate --plant {payload['written']})")
+    print("\n".join(lines))
+    return 0
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    """Run ``risefly fly``: the controller on a trimmed JSBSim aircraft, the default manoeuvre."""
+    from risefly.errors import DivergedError
+    from risefly.fdm import Disturbances, fly
+    from risefly.metrics import compute_metrics
+
+    out = _writable(args.out) if args.out else None
+    wind = _floats(args.wind, "--wind") if args.wind else [0.0, 0.0, 0.0]
+    if not isinstance(wind, list) or len(wind) != 3:
+        raise InputError("--wind takes north,east,down in kt, e.g. --wind 10,0,0")
+    dist = Disturbances(tuple(wind), args.gust, args.gust_start, args.turbulence)
+    try:
+        flight = fly(
+            args.aircraft, args.controller, _condition(args), args.rate, args.substeps, args.horizon, None, dist
+        )
+        failure = ""
+    except DivergedError as exc:
+        flight = getattr(exc, "flight", None)
+        if flight is None:
+            raise
+        failure = str(exc)
+    rec = flight.record
+    metrics = compute_metrics(rec) if rec.t.size else None
+    payload: dict[str, Any] = {
+        "aircraft": flight.aircraft,
+        "trim": flight.trim,
+        "controller": rec.meta["controller"],
+        "status": rec.status,
+        "outputs": list(rec.outputs),
+        "inputs": list(rec.inputs),
+        "units": {
+            "outputs": dict(zip(rec.outputs, rec.output_units, strict=True)),
+            "inputs": dict(zip(rec.inputs, rec.input_units, strict=True)),
+        },
+        "D": flight.D,
+        "gains": flight.gains,
+        "horizon": args.horizon,
+        "dt": rec.dt,
+        "substeps": args.substeps,
+        "integrator": f"JSBSim x{args.substeps}",
+        "limits": True,
+        "disturbances": {"wind_kt": wind, "gust_fps": args.gust, "turbulence": args.turbulence},
+        "metrics": metrics.as_dict() if metrics else {},
+        "timing": {"simulate_s": rec.simulate_s, "controller_s": flight.controller_s, "fdm_s": flight.fdm_s},
+    }
+    if failure:
+        payload["failure"] = failure
+    if out:
+        from risefly.fdm.figures import plot_flight
+        from risefly.plotting import plot_record
+
+        rec.save(out)
+        plot_record(rec, out / "figures", f"{flight.aircraft} ({rec.meta['controller']})")
+        plot_flight(flight, out / "figures")
+        (out / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        print(_table({**payload, "scenario": f"{flight.aircraft} in JSBSim", "plant": flight.aircraft}))
+        if out:
+            print(f"wrote {out}/timeseries.{{npz,csv,mat}}, metrics.json, figures/*.png")
+    if failure:
+        sys.stderr.write(f"risefly: {failure}" + (f" (record up to then written to {out})" if out else "") + "\n")
+        return 1
+    return 0
+
+
+def _add_condition(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--aircraft", required=True, help="a JSBSim aircraft bundled with the jsbsim package (c172p, ...)")
+    p.add_argument("--altitude", type=float, default=4000.0, help="trim altitude [ft] (default 4000)")
+    p.add_argument("--airspeed", type=float, default=100.0, help="trim true airspeed [kt] (default 100)")
+    p.add_argument("--heading", type=float, default=0.0, help="heading [deg]")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``risefly`` command."""
     parser = _Parser(prog="risefly", description="Robust output-only flight control for uncertain aircraft.")
@@ -325,6 +473,28 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
     rep.add_argument("--json", action="store_true", help="print one JSON object (report path, counts)")
     rep.set_defaults(func=cmd_reproduce)
+    lin = sub.add_parser("linearize", help="trim a JSBSim aircraft and print its linear model A, B, C and D")
+    _add_condition(lin)
+    lin.add_argument("--out", help="write the linear model as a plant TOML file")
+    lin.add_argument("--json", action="store_true", help="print one JSON object")
+    lin.set_defaults(func=cmd_linearize)
+    fl = sub.add_parser("fly", help="fly a controller on a JSBSim aircraft (trim, gains, default manoeuvre)")
+    _add_condition(fl)
+    fl.add_argument(
+        "--controller", default="robust", help="robust, robust_optimal, robust_adaptive, nn_robust, pid, lqr, ..."
+    )
+    fl.add_argument("--rate", type=float, default=100.0, help="controller rate [Hz] (default 100)")
+    fl.add_argument("--substeps", type=int, default=10, help="JSBSim steps per control sample (default 10)")
+    fl.add_argument("--horizon", type=float, default=25.0, help="flight length [s] (default 25)")
+    fl.add_argument("--wind", help="steady wind north,east,down [kt]")
+    fl.add_argument("--gust", type=float, default=0.0, help="JSBSim cosine gust magnitude [ft/s] (vertical)")
+    fl.add_argument("--gust-start", type=float, default=5.0, help="gust start [s]")
+    fl.add_argument(
+        "--turbulence", default="none", choices=["none", "light", "moderate", "severe"], help="Milspec turbulence"
+    )
+    fl.add_argument("--out", help="directory for time series, metrics.json and figures")
+    fl.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    fl.set_defaults(func=cmd_fly)
     return parser
 
 

@@ -17,7 +17,7 @@ Gains come from no table of per-aircraft numbers:
   term's chatter (beta dt per sample) is as large as the commanded rates (measured on the
   linearised c172p at dt = 10 ms: pitch-rate RMS error 1.26 times the reference's RMS with Sgn,
   0.044 with tanh(5e));
-- pid: Kp_i = omega_c / |Omega_ii|, Ki_i = Kp_i omega_c / 2 with omega_c = 4 rad/s and
+- pid: Kp_i = omega_c / |Omega_ii|, Ki_i = Kp_i omega_c / 2 with omega_c = 15 rad/s and
   Omega = CB of the linearisation (a loop-shaping rule on the model's own scale);
 - lqr (oracle at trim): the Riccati design on the linearisation with its default weights;
 - mackunis2009: B-hat = the linearisation's B.
@@ -55,7 +55,7 @@ DEFAULT_MANOEUVRE: dict[str, Any] = {
 }
 HORIZON_S = 25.0
 REFERENCE_BANDWIDTH = 2.0  # rad/s, first-order reference per output
-PID_CROSSOVER = 4.0  # rad/s
+PID_CROSSOVER = 15.0  # rad/s
 TUNE_RATE = 100.0  # gamma_K = gamma_beta of the tuning run
 TUNE_MARGIN = 0.5  # K_max = TUNE_MARGIN / (|Omega_ii| dt)
 LAMBDA = 2.0  # (3.31)
@@ -181,6 +181,7 @@ def fly(
         # the thesis' decoupling assumption: longitudinal (v, alpha, q, theta) / lateral subsystems
         linear = Plant(**{**_fields(linear), "subsystems": (((0, 1, 2, 3), (0, 1)), ((4, 5, 6, 7), (2, 3)))})
     trim = jsb.trim()  # FGLinearization perturbs the model: re-trim before flying
+    jsb.start_disturbances()
     reference = first_order_reference(linear, REFERENCE_BANDWIDTH, manoeuvre_specs(jsb.outputs, manoeuvre))
     dt = jsb.dt
     spec = dict(gains) if gains else design_gains(controller, linear, reference, dt, horizon)

@@ -170,14 +170,10 @@ class JSBSimPlant:
         known = bundled_aircraft()
         if self.aircraft not in known:
             raise InputError(f"unknown aircraft {self.aircraft!r}; bundled with jsbsim: {', '.join(known)}")
-        self.fdm = jsbsim.FGFDMExec(str(jsbsim_root()))
+        self.fdm = _quiet(lambda: jsbsim.FGFDMExec(str(jsbsim_root())))  # its banner goes to stdout
         self.fdm.set_debug_level(0)
         if not _quiet(lambda: self.fdm.load_model(self.aircraft)):
             raise InputError(f"JSBSim could not load aircraft {self.aircraft!r}")
-        catalog = set(self.fdm.query_property_catalog("fcs/").split())
-        missing = [n for n in self.inputs if not any(c.startswith(INPUTS[n][0]) for c in catalog)]
-        if missing:
-            raise InputError(f"aircraft {self.aircraft} has no {', '.join(missing)} control; choose other --inputs")
         self.fdm.set_dt(self.dt / self.substeps)
         self.y_trim = np.zeros(len(self.outputs))
         self.u_trim = np.zeros(len(self.inputs))
@@ -205,19 +201,21 @@ class JSBSimPlant:
         fdm["ic/vt-kts"] = c.airspeed_kt
         fdm["ic/psi-true-deg"] = c.heading_deg
         fdm["ic/gamma-deg"] = 0.0
-        _quiet(fdm.run_ic)
-        fdm["propulsion/set-running"] = -1
         try:
+            _quiet(fdm.run_ic)
+            fdm["propulsion/set-running"] = -1
             _quiet(lambda: fdm.__setitem__("simulation/do_simple_trim", 1))
         except jsbsim.TrimFailureError:
             raise RiseflyError(
                 f"JSBSim could not trim {self.aircraft} at {c.altitude_ft:g} ft, {c.airspeed_kt:g} kt; "
                 "try another --airspeed or --altitude"
             ) from None
+        except RuntimeError as exc:  # JSBSim's own errors (e.g. a model that needs FlightGear properties)
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise RiseflyError(f"JSBSim could not initialise {self.aircraft}: {first}") from None
         self.u_trim = np.array([fdm[INPUTS[n][0]] for n in self.inputs])
         self.y_trim = self._raw_outputs()
         self.t = 0.0
-        self._apply_disturbances_setup()
         self.trim_report = {
             "altitude_ft": c.altitude_ft,
             "airspeed_kt": c.airspeed_kt,
@@ -237,7 +235,12 @@ class JSBSimPlant:
             out.append(max(0.0, min(hi - trim, trim - lo)))
         return np.array(out)
 
-    def _apply_disturbances_setup(self) -> None:
+    def start_disturbances(self) -> None:
+        """Switch on the wind and turbulence (the aircraft is trimmed and linearised in still air).
+
+        Called once, after the last trim: JSBSim's trim and linearisation do not converge in
+        turbulence.
+        """
         d, fdm = self.disturbances, self.fdm
         north, east, down = (v / FT * KT for v in d.wind_kt)  # kt -> ft/s
         fdm["atmosphere/wind-north-fps"] = north

@@ -88,7 +88,10 @@ def linearize(jsb: JSBSimPlant) -> Plant:
     B = S[:, None] * B
     dead = [u for j, u in enumerate(jsb.inputs) if not np.any(np.abs(B[:, j]) > 1e-9)]
     if dead:
-        raise InputError(f"aircraft {jsb.aircraft} has no working {', '.join(dead)} control; choose other --inputs")
+        raise InputError(
+            f"aircraft {jsb.aircraft} has no working {', '.join(dead)} control (e.g. a glider has no throttle); "
+            f"the controllers need every one of {', '.join(jsb.inputs)}: choose another aircraft"
+        )
     names = list(STATES)
     C = np.zeros((len(jsb.outputs), len(names)))
     for i, out in enumerate(jsb.outputs):
