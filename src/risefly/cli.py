@@ -300,7 +300,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     jsb = JSBSimPlant(args.aircraft, _condition(args))
     trim = jsb.trim()
     plant = linearize(jsb)
-    D = np.diag(sdu_decomposition(plant.omega).D)
+    D = np.asarray(sdu_decomposition(plant.omega).D, dtype=float)
     payload = {
         "aircraft": args.aircraft,
         "trim": trim,

@@ -188,7 +188,7 @@ def fly(
     ctrl = build_controller(spec, linear)
     from risefly.sdu import sdu_decomposition
 
-    D = np.diag(sdu_decomposition(linear.omega).D).tolist()
+    D = np.asarray(sdu_decomposition(linear.omega).D, dtype=float).tolist()
     return _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon)
 
 

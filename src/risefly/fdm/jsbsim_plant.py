@@ -174,6 +174,11 @@ class JSBSimPlant:
         self.fdm.set_debug_level(0)
         if not _quiet(lambda: self.fdm.load_model(self.aircraft)):
             raise InputError(f"JSBSim could not load aircraft {self.aircraft!r}")
+        if "throttle" in self.inputs and self.fdm.get_propulsion().get_num_engines() == 0:
+            raise InputError(
+                f"aircraft {self.aircraft} has no engine, so no throttle control (a glider); "
+                f"the controllers need every one of {', '.join(self.inputs)}: choose another aircraft"
+            )
         self.fdm.set_dt(self.dt / self.substeps)
         self.y_trim = np.zeros(len(self.outputs))
         self.u_trim = np.zeros(len(self.inputs))

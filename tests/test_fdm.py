@@ -1,0 +1,159 @@
+"""JSBSim aircraft as plants: trim, linearisation, flight, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from risefly.cli import main
+from risefly.errors import InputError, RiseflyError
+from risefly.fdm import FlightCondition, JSBSimPlant, fly, linearize
+from risefly.fdm import flight as flight_module
+from risefly.metrics import compute_metrics
+from risefly.models.plant import Plant
+
+pytest.importorskip("jsbsim")
+
+
+@pytest.fixture(scope="module")
+def c172p_flight():
+    return fly("c172p", "robust")
+
+
+@pytest.fixture(scope="module")
+def c172p_linear():
+    jsb = JSBSimPlant("c172p")
+    jsb.trim()
+    return jsb, linearize(jsb)
+
+
+def test_c172p_robust_flies_the_default_manoeuvre(c172p_flight):
+    """The issue's bar: pitch/roll RMS error <= 10 % of the reference RMS, yaw <= 0.02 rad/s, airspeed within 1 m/s."""
+    rec = c172p_flight.record
+    assert rec.ok and rec.t[-1] == pytest.approx(flight_module.HORIZON_S)
+    m = compute_metrics(rec)
+    for out in ("pitch_rate", "roll_rate"):
+        assert m.rms_reference[out] > 0.01  # the manoeuvre really commands something
+        assert m.rms_error[out] <= 0.10 * m.rms_reference[out], (out, m.rms_error[out], m.rms_reference[out])
+    assert m.rms_error["yaw_rate"] <= 0.02
+    v = rec.outputs.index("velocity")
+    assert rec.y_m[-1, v] == pytest.approx(2.0, abs=0.05)  # the step was commanded and reached by y_m
+    assert abs(rec.e[-1, v]) <= 1.0
+    # the command stayed inside JSBSim's ranges around trim
+    trim = c172p_flight.trim["commands"]
+    assert 0.0 <= trim["throttle"] + rec.u[:, rec.inputs.index("throttle")].min()
+    assert trim["throttle"] + rec.u[:, rec.inputs.index("throttle")].max() <= 1.0
+
+
+def test_gains_come_from_tuning_on_the_linearisation(c172p_flight):
+    g = c172p_flight.gains
+    assert g["name"] == "robust" and g["sign_function"] == "tanh"
+    omega = np.abs(np.diag(c172p_flight.linear.omega))
+    K_max = flight_module.TUNE_MARGIN / (omega * c172p_flight.record.dt)
+    assert np.all(np.array(g["K"]) > 1.0)  # tuned up from K = 1
+    assert np.all(np.array(g["K"]) <= K_max * (1 + 1e-12))  # and kept inside the sampled-loop bound
+
+
+def test_linearisation_names_units_and_D(c172p_linear):
+    jsb, plant = c172p_linear
+    assert plant.states[:3] == ("velocity", "angle_of_attack", "pitch_rate")
+    assert plant.outputs == ("pitch_rate", "velocity", "roll_rate", "yaw_rate")
+    from risefly.sdu import sdu_decomposition
+
+    D = np.asarray(sdu_decomposition(plant.omega).D, dtype=float)
+    # a positive elevator command pitches the c172p nose down, positive rudder yaws it left: D != I
+    assert D.tolist() == [-1.0, 1.0, 1.0, -1.0]
+
+
+def test_linearisation_predicts_jsbsim_short_term_response(c172p_linear):
+    """Step the elevator by 0.05 for 0.3 s in JSBSim and in the linear model: same pitch-rate change."""
+    from scipy.signal import StateSpace, lsim
+
+    _, plant = c172p_linear
+    jsb = JSBSimPlant("c172p")
+    jsb.trim()
+    du = np.array([0.05, 0.0, 0.0, 0.0])
+    q = []
+    for _ in range(30):
+        jsb.step(du)
+        q.append(jsb.outputs_now()[0])
+    t = np.arange(31) * 0.01
+    _, y, _ = lsim(StateSpace(plant.A, plant.B, plant.C, np.zeros((4, 4))), np.tile(du, (31, 1)), t)
+    q_lin = y[1:, 0]
+    assert np.sign(q[-1]) == np.sign(q_lin[-1]) == -1.0
+    assert q[-1] == pytest.approx(q_lin[-1], rel=0.25)
+
+
+def test_linearize_cli_json_and_plant_toml(tmp_path, capsys):
+    out = tmp_path / "c172p.toml"
+    assert main(["linearize", "--aircraft", "c172p", "--json", "--out", str(out)]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["D"] == [-1.0, 1.0, 1.0, -1.0] and payload["trim"]["airspeed_kt"] == 100.0
+    import tomllib
+
+    plant = Plant.from_mapping(tomllib.loads(out.read_text()))
+    np.testing.assert_allclose(plant.A, payload["A"])
+    np.testing.assert_allclose(plant.omega, payload["CB"])
+    # the written plant runs in the compiled engine like any risefly plant
+    code = main(["simulate", "--plant", str(out), "--gain", "K=2", "--gain", "beta=4", "--gain", "Lambda=2", "--json"])
+    assert code == 0
+    assert json.loads(capsys.readouterr().out)["status"] == "ok"
+
+
+def test_fly_cli_json_schema_and_out(tmp_path, capsys):
+    code = main(["fly", "--aircraft", "c172p", "--horizon", "6", "--json", "--out", str(tmp_path)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    d = json.loads(captured.out)  # stdout is one JSON object: JSBSim's banner is kept off it
+    for key in ("status", "outputs", "inputs", "metrics", "timing", "aircraft", "trim"):
+        assert key in d
+    assert d["aircraft"] == "c172p" and d["metrics"]["rms_error"]["pitch_rate"] >= 0
+    assert d["timing"]["controller_s"] < d["timing"]["fdm_s"]
+    for name in (
+        "timeseries.npz",
+        "metrics.json",
+        "figures/outputs.png",
+        "figures/attitude.png",
+        "figures/altitude.png",
+    ):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "argv, code, msg",
+    [
+        (["fly", "--aircraft", "no_such_plane"], 2, "unknown aircraft"),
+        (["fly", "--aircraft", "SGS", "--airspeed", "50"], 2, "no throttle control"),
+        (["fly", "--aircraft", "J3Cub", "--airspeed", "100"], 1, "could not trim"),
+        (["fly", "--aircraft", "c172p", "--airspeed", "-5"], 2, "airspeed must be positive"),
+        (["fly", "--aircraft", "c172p", "--controller", "nope"], 2, "unknown controller"),
+    ],
+)
+def test_bad_aircraft_and_conditions_are_one_line(capsys, argv, code, msg):
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    assert msg in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_non_finite_fdm_output_keeps_the_partial_record(tmp_path, capsys, monkeypatch):
+    real = JSBSimPlant.outputs_now
+
+    def broken(self):
+        y = real(self)
+        return y * np.nan if self.t >= 1.0 else y
+
+    monkeypatch.setattr(JSBSimPlant, "outputs_now", broken)
+    code = main(["fly", "--aircraft", "c172p", "--horizon", "3", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 1 and "non-finite" in err and err.count("\n") == 1
+    saved = np.load(tmp_path / "timeseries.npz")
+    assert 95 <= saved["t"].size <= 102 and np.all(np.isfinite(saved["y"]))
+
+
+def test_flight_condition_validation():
+    with pytest.raises(InputError, match="altitude"):
+        FlightCondition(altitude_ft=-10.0)
+    with pytest.raises(InputError, match="substeps"):
+        JSBSimPlant("c172p", substeps=0)
+    with pytest.raises(RiseflyError):
+        JSBSimPlant("J3Cub", FlightCondition(airspeed_kt=100.0)).trim()
