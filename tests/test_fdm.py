@@ -157,3 +157,26 @@ def test_flight_condition_validation():
         JSBSimPlant("c172p", substeps=0)
     with pytest.raises(RiseflyError):
         JSBSimPlant("J3Cub", FlightCondition(airspeed_kt=100.0)).trim()
+
+
+def test_discrete_lqr_design_for_the_sampled_loop(c172p_linear):
+    from risefly.controllers.lqr import LQRController
+    from risefly.engine import simulate
+    from risefly.engine.compiled import SimOptions
+    from risefly.models import builtin_plant
+    from risefly.reference import first_order_reference
+
+    osprey = builtin_plant("osprey")
+    cont = LQRController(osprey.A, osprey.B, osprey.C, q_x=1.0, q_i=100.0, r=1.0)
+    disc = LQRController(osprey.A, osprey.B, osprey.C, q_x=1.0, q_i=100.0, r=1.0, dt=1e-3)
+    # at the thesis' 1 ms the sampled-loop design is the continuous one
+    assert np.abs(disc.Kxi - cont.Kxi).max() < 0.01 * np.abs(cont.Kxi).max()
+    assert np.abs(disc.Kx - cont.Kx).max() < 0.01 * np.abs(cont.Kx).max()
+    _, plant = c172p_linear
+    with pytest.raises(InputError, match="no stabilising solution"):
+        LQRController(plant.A, plant.B, plant.C, q_x=1.0, q_i=1e4, r=1.0)  # [[A, B], [C, 0]] is singular
+    ctrl = LQRController(plant.A, plant.B, plant.C, q_x=1.0, q_i=1e4, r=1.0, dt=0.01)
+    ref = first_order_reference(plant, 2.0, flight_module.manoeuvre_specs(plant.outputs))
+    rec = simulate(plant, ctrl, ref, np.zeros(plant.n), SimOptions(horizon=25.0, dt=0.01))
+    m = compute_metrics(rec)
+    assert rec.ok and m.rms_error["pitch_rate"] < 0.2 * m.rms_reference["pitch_rate"]

@@ -12,6 +12,11 @@ and the law adds a model-matching feed-forward from the reference model,
 
 B^+ the pseudo-inverse (exact matching when x_m' - A x_m lies in the range of B). It reads x,
 x_m and x_m': the one controller here that needs full state and the true model.
+
+With ``dt`` given, the gain is designed for the sampled loop instead: the augmented system is
+discretised (zero-order hold, ``scipy.signal.cont2discrete``) and the discrete Riccati equation
+solved (python-control's ``dlqr``, weights Q dt, R dt). At the thesis' 1 ms the two designs agree;
+at 100 Hz on a JSBSim aircraft the continuous design saturates every surface (README).
 """
 
 from __future__ import annotations
@@ -58,13 +63,24 @@ class LQRController(Controller):
         The *true* plant matrices (this baseline is allowed them).
     q_x, q_i, r : float
         Weights: Q = diag(q_x I_n, q_i I_m), R = r I_m.
+    dt : float, optional
+        Sample time of the loop: design the discrete-time LQR for it (default: continuous design).
     """
 
     name = "lqr"
     kind = 6
     reads = frozenset({"y", "y_m", "x_m", "x"})
 
-    def __init__(self, A: object, B: object, C: object, q_x: float = 1.0, q_i: float = 1e6, r: float = 1e-2) -> None:
+    def __init__(
+        self,
+        A: object,
+        B: object,
+        C: object,
+        q_x: float = 1.0,
+        q_i: float = 1e6,
+        r: float = 1e-2,
+        dt: float | None = None,
+    ) -> None:
         import control
 
         A = as_matrix(A, "A")
@@ -77,8 +93,15 @@ class LQRController(Controller):
         Ba = np.vstack([B, np.zeros((m, m))])
         self.q_x, self.q_i, self.r = (positive_scalar(v, k) for v, k in ((q_x, "q_x"), (q_i, "q_i"), (r, "r")))
         Q = np.diag(np.concatenate((np.full(n, self.q_x), np.full(m, self.q_i))))
+        self.dt = None if dt is None else positive_scalar(dt, "dt")
         try:
-            K, _, _ = control.lqr(Aa, Ba, Q, self.r * np.eye(m))
+            if self.dt is None:
+                K, _, _ = control.lqr(Aa, Ba, Q, self.r * np.eye(m))
+            else:
+                from scipy.signal import cont2discrete
+
+                Ad, Bd, *_ = cont2discrete((Aa, Ba, np.eye(n + m), np.zeros((n + m, m))), self.dt, method="zoh")
+                K, _, _ = control.dlqr(Ad, Bd, Q * self.dt, self.r * self.dt * np.eye(m))
         except Exception as exc:  # python-control raises several types for unstabilisable pairs
             raise InputError(f"lqr: no stabilising solution for this plant ({type(exc).__name__})") from None
         self.Kx, self.Kxi = np.asarray(K[:, :n]), np.asarray(K[:, n:])
@@ -101,4 +124,7 @@ class LQRController(Controller):
         return np.zeros(1 + self.m)
 
     def gains(self) -> dict[str, Any]:  # noqa: D102
-        return {"q_x": self.q_x, "q_i": self.q_i, "r": self.r}
+        out: dict[str, Any] = {"q_x": self.q_x, "q_i": self.q_i, "r": self.r}
+        if self.dt is not None:
+            out["dt"] = self.dt
+        return out

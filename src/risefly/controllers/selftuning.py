@@ -41,7 +41,8 @@ import numpy as np
 from numba import njit
 
 from risefly.controllers.robust import FAST, RobustController
-from risefly.validation import positive_scalar, positive_vector
+from risefly.errors import InputError
+from risefly.validation import positive_scalar
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
@@ -83,6 +84,17 @@ def selftuning_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (d
         state[1 + 4 * m + i] = min(beta + dt * gb * abs(r), params[5 + 5 * m + i])
 
 
+def _ceiling(value: object, name: str, m: int) -> np.ndarray:
+    """A gain ceiling: one value or m values, each > 0; +inf (no ceiling) allowed, NaN not."""
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float).ravel(), (m,)).copy()
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number or {m} numbers") from None
+    if np.any(np.isnan(arr)) or np.any(arr <= 0):
+        raise InputError(f"{name} must be positive (inf for no ceiling), got {arr.tolist()}")
+    return arr
+
+
 class SelfTuningRobustController(RobustController):
     """The robust controller with the online gain law of the module docstring.
 
@@ -119,8 +131,8 @@ class SelfTuningRobustController(RobustController):
     ) -> None:
         super().__init__(D, K, beta, Lambda, sign_function, tanh_gain)
         self.tau_r = positive_scalar(tau_r, "tau_r")
-        self.K_max = positive_vector(K_max, "K_max", self.m)
-        self.beta_max = positive_vector(beta_max, "beta_max", self.m)
+        self.K_max = _ceiling(K_max, "K_max", self.m)
+        self.beta_max = _ceiling(beta_max, "beta_max", self.m)
         self.gamma_K = positive_scalar(gamma_K, "gamma_K")
         self.gamma_beta = positive_scalar(gamma_beta, "gamma_beta")
 

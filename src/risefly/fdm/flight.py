@@ -19,7 +19,9 @@ Gains come from no table of per-aircraft numbers:
   0.044 with tanh(5e));
 - pid: Kp_i = omega_c / |Omega_ii|, Ki_i = Kp_i omega_c / 2 with omega_c = 15 rad/s and
   Omega = CB of the linearisation (a loop-shaping rule on the model's own scale);
-- lqr (oracle at trim): the Riccati design on the linearisation with its default weights;
+- lqr (oracle at trim): the discrete-time Riccati design on the linearisation at the flight's
+  sample time, Q = diag(1 I_8, 1e4 I_4), R = I (Bryson-like for normalised commands; the
+  continuous design has no solution here: [[A, B], [C, 0]] has rank 10 of 12);
 - mackunis2009: B-hat = the linearisation's B.
 """
 
@@ -132,6 +134,8 @@ def design_gains(name: str, linear: Plant, reference: ReferenceModel, dt: float,
         omega = linear.omega
         Kp = PID_CROSSOVER / np.abs(np.diag(omega))
         return {"name": "pid", "Kp": Kp.tolist(), "Ki": (Kp * PID_CROSSOVER / 2.0).tolist()}
+    if name == "lqr":
+        return {"name": "lqr", "q_x": 1.0, "q_i": 1e4, "r": 1.0, "dt": dt}
     return {"name": name}
 
 
