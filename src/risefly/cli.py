@@ -130,14 +130,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario, _overrides(args))
     if args.out:
-        out = Path(args.out)
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            probe = out / ".risefly-write-test"
-            probe.write_text("")
-            probe.unlink()
-        except OSError as exc:
-            raise InputError(f"cannot write to --out {out}: {exc.strerror}") from None
+        out = _writable(args.out)
     rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
     metrics = compute_metrics(rec, sc.Q, sc.R) if rec.t.size else None
     payload: dict[str, Any] = {
