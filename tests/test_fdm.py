@@ -180,3 +180,24 @@ def test_discrete_lqr_design_for_the_sampled_loop(c172p_linear):
     rec = simulate(plant, ctrl, ref, np.zeros(plant.n), SimOptions(horizon=25.0, dt=0.01))
     m = compute_metrics(rec)
     assert rec.ok and m.rms_error["pitch_rate"] < 0.2 * m.rms_reference["pitch_rate"]
+
+
+def test_json_stdout_stays_clean_when_jsbsim_talks(tmp_path):
+    """JSBSim's banner and trim chatter (C++ stdout) never reach --json's stdout, even on failure."""
+    import subprocess
+    import sys
+
+    ok = subprocess.run(
+        [sys.executable, "-m", "risefly.cli", "fly", "--aircraft", "c172p", "--horizon", "2", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert ok.returncode == 0 and json.loads(ok.stdout)["status"] == "ok"
+    bad = subprocess.run(
+        [sys.executable, "-m", "risefly.cli", "fly", "--aircraft", "J3Cub", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert bad.returncode == 1 and bad.stdout == "" and "could not trim" in bad.stderr

@@ -289,16 +289,30 @@ class JSBSimPlant:
         self.t += self.dt
 
 
+def flush_native_stdout() -> None:
+    """Flush the C stdio buffers (JSBSim's std::cout goes through them) into the current fd 1."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C runtime reachable: nothing buffered we could flush
+        pass
+
+
 def _quiet(fn):
     """Run ``fn`` with JSBSim's console chatter (written to fd 1 by C++) sent to /dev/null."""
     import sys
 
     sys.stdout.flush()
+    flush_native_stdout()
     saved = os.dup(1)
     try:
         with open(os.devnull, "w") as null:
             os.dup2(null.fileno(), 1)
-            return fn()
+            try:
+                return fn()
+            finally:
+                flush_native_stdout()  # what fn buffered goes to /dev/null too
     finally:
         os.dup2(saved, 1)
         os.close(saved)
