@@ -37,7 +37,7 @@ from scipy.linalg import expm
 from risefly.controllers.dispatch import kind_tag
 from risefly.engine.compiled import SimOptions
 from risefly.errors import DivergedError, InputError
-from risefly.fdm.jsbsim_plant import Disturbances, FlightCondition, JSBSimPlant
+from risefly.fdm.jsbsim_plant import DEFAULT_OUTPUTS, Disturbances, FlightCondition, JSBSimPlant
 from risefly.fdm.linearize import linearize, state_properties
 from risefly.models.plant import Plant
 from risefly.record import SimulationRecord
@@ -179,9 +179,9 @@ def fly(
     if not (np.isfinite(horizon) and horizon > 0):
         raise InputError(f"horizon must be a positive number of seconds, got {horizon}")
     jsb = JSBSimPlant(aircraft, condition, control_rate_hz, substeps, disturbances=disturbances)
-    trim = jsb.trim()
+    jsb.trim()
     linear = linearize(jsb)
-    if jsb.outputs[:4] == ("pitch_rate", "velocity", "roll_rate", "yaw_rate"):
+    if jsb.outputs == DEFAULT_OUTPUTS:
         # the thesis' decoupling assumption: longitudinal (v, alpha, q, theta) / lateral subsystems
         linear = Plant(**{**_fields(linear), "subsystems": (((0, 1, 2, 3), (0, 1)), ((4, 5, 6, 7), (2, 3)))})
     trim = jsb.trim()  # FGLinearization perturbs the model: re-trim before flying
