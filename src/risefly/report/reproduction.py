@@ -128,7 +128,8 @@ def reproduce(
     note = (
         f"INTERRUPTED after {len(results)} of {len(studies)} studies: this report is incomplete."
         if interrupted
-        else f"{len(results)} studies" + (" (quick mode: fewer robustness draws)" if quick else "")
+        else f"{len(results)} {'study' if len(results) == 1 else 'studies'}"
+        + (" (quick mode: fewer robustness draws)" if quick else "")
     )
     meta = {
         "complete": not interrupted,
