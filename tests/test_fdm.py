@@ -201,3 +201,17 @@ def test_json_stdout_stays_clean_when_jsbsim_talks(tmp_path):
         timeout=300,
     )
     assert bad.returncode == 1 and bad.stdout == "" and "could not trim" in bad.stderr
+
+
+def test_configurable_outputs_and_inputs(capsys):
+    code = main(
+        ["fly", "--aircraft", "c172p", "--outputs", "pitch_rate,roll_rate", "--inputs", "elevator,aileron",
+         "--horizon", "12", "--json"]
+    )  # fmt: skip
+    d = json.loads(capsys.readouterr().out)
+    assert code == 0 and d["outputs"] == ["pitch_rate", "roll_rate"] and d["inputs"] == ["elevator", "aileron"]
+    m = d["metrics"]
+    for out in ("pitch_rate", "roll_rate"):
+        assert m["rms_error"][out] <= 0.1 * m["rms_reference"][out]
+    assert main(["fly", "--aircraft", "c172p", "--outputs", "pitch_rate", "--inputs", "elevator,aileron"]) == 2
+    assert "as many of each" in capsys.readouterr().err

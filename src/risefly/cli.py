@@ -290,7 +290,7 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     from risefly.fdm import JSBSimPlant, linearize
     from risefly.sdu import sdu_decomposition
 
-    jsb = JSBSimPlant(args.aircraft, _condition(args))
+    jsb = JSBSimPlant(args.aircraft, _condition(args), outputs=_names(args.outputs), inputs=_names(args.inputs))
     trim = jsb.trim()
     plant = linearize(jsb)
     D = np.asarray(sdu_decomposition(plant.omega).D, dtype=float)
@@ -351,7 +351,16 @@ def cmd_fly(args: argparse.Namespace) -> int:
     dist = Disturbances(tuple(wind), args.gust, args.gust_start, args.turbulence)
     try:
         flight = fly(
-            args.aircraft, args.controller, _condition(args), args.rate, args.substeps, args.horizon, None, dist
+            args.aircraft,
+            args.controller,
+            _condition(args),
+            args.rate,
+            args.substeps,
+            args.horizon,
+            None,
+            dist,
+            outputs=_names(args.outputs),
+            inputs=_names(args.inputs),
         )
         failure = ""
     except DivergedError as exc:
@@ -405,11 +414,21 @@ def cmd_fly(args: argparse.Namespace) -> int:
     return 0
 
 
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
 def _add_condition(p: argparse.ArgumentParser) -> None:
     p.add_argument("--aircraft", required=True, help="a JSBSim aircraft bundled with the jsbsim package (c172p, ...)")
     p.add_argument("--altitude", type=float, default=4000.0, help="trim altitude [ft] (default 4000)")
     p.add_argument("--airspeed", type=float, default=100.0, help="trim true airspeed [kt] (default 100)")
     p.add_argument("--heading", type=float, default=0.0, help="heading [deg]")
+    p.add_argument(
+        "--outputs",
+        default="pitch_rate,velocity,roll_rate,yaw_rate",
+        help="tracked outputs, comma-separated (also angle_of_attack, sideslip, pitch_angle, bank_angle)",
+    )
+    p.add_argument("--inputs", default="elevator,throttle,aileron,rudder", help="commanded inputs, as many as outputs")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -37,7 +37,7 @@ from scipy.linalg import expm
 from risefly.controllers.dispatch import kind_tag
 from risefly.engine.compiled import SimOptions
 from risefly.errors import DivergedError, InputError
-from risefly.fdm.jsbsim_plant import DEFAULT_OUTPUTS, Disturbances, FlightCondition, JSBSimPlant
+from risefly.fdm.jsbsim_plant import DEFAULT_INPUTS, DEFAULT_OUTPUTS, Disturbances, FlightCondition, JSBSimPlant
 from risefly.fdm.linearize import linearize, state_properties
 from risefly.models.plant import Plant
 from risefly.record import SimulationRecord
@@ -149,6 +149,8 @@ def fly(
     manoeuvre: dict[str, Any] | None = None,
     disturbances: Disturbances | None = None,
     gains: dict[str, Any] | None = None,
+    outputs: tuple[str, ...] = DEFAULT_OUTPUTS,
+    inputs: tuple[str, ...] = DEFAULT_INPUTS,
 ) -> Flight:
     """Trim ``aircraft``, design ``controller`` for it and fly the manoeuvre in JSBSim.
 
@@ -169,6 +171,8 @@ def fly(
     disturbances : Disturbances, optional
     gains : dict, optional
         Controller spec to use instead of :func:`design_gains` (e.g. gains from an earlier flight).
+    outputs, inputs : tuple of str
+        Tracked outputs and commanded inputs (as many of each; see :class:`JSBSimPlant`).
 
     Returns
     -------
@@ -178,7 +182,7 @@ def fly(
     """
     if not (np.isfinite(horizon) and horizon > 0):
         raise InputError(f"horizon must be a positive number of seconds, got {horizon}")
-    jsb = JSBSimPlant(aircraft, condition, control_rate_hz, substeps, disturbances=disturbances)
+    jsb = JSBSimPlant(aircraft, condition, control_rate_hz, substeps, outputs, inputs, disturbances)
     jsb.trim()
     linear = linearize(jsb)
     if jsb.outputs == DEFAULT_OUTPUTS:
