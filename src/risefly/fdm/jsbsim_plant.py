@@ -301,13 +301,16 @@ def flush_native_stdout() -> None:
 
 def _quiet(fn):
     """Run ``fn`` with JSBSim's console chatter (written to fd 1 by C++) sent to /dev/null."""
+    import contextlib
+    import io
     import sys
 
     sys.stdout.flush()
     flush_native_stdout()
     saved = os.dup(1)
     try:
-        with open(os.devnull, "w") as null:
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(io.StringIO()):
+            # fd 1 for C++ writes, sys.stdout for what the binding routes through Python
             os.dup2(null.fileno(), 1)
             try:
                 return fn()
