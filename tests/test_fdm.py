@@ -215,3 +215,15 @@ def test_configurable_outputs_and_inputs(capsys):
         assert m["rms_error"][out] <= 0.1 * m["rms_reference"][out]
     assert main(["fly", "--aircraft", "c172p", "--outputs", "pitch_rate", "--inputs", "elevator,aileron"]) == 2
     assert "as many of each" in capsys.readouterr().err
+
+
+def test_cosine_gust_and_turbulence_disturb_the_flight(c172p_flight):
+    from risefly.fdm import Disturbances
+
+    calm = compute_metrics(c172p_flight.record).rms_error["pitch_rate"]
+    gust = fly("c172p", "robust", disturbances=Disturbances(gust_fps=15.0), gains=c172p_flight.gains)
+    turb = fly("c172p", "robust", disturbances=Disturbances(turbulence="moderate"), gains=c172p_flight.gains)
+    assert compute_metrics(gust.record).rms_error["pitch_rate"] > 2.0 * calm
+    assert compute_metrics(turb.record).rms_error["pitch_rate"] > 5.0 * calm
+    with pytest.raises(InputError, match="turbulence"):
+        Disturbances(turbulence="hurricane")
