@@ -8,11 +8,13 @@ input mainly drives.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
 from risefly.engine import simulate
+from risefly.metrics import Metrics, average_metrics, compute_metrics
 from risefly.record import SimulationRecord
 from risefly.scenario import load_scenario
 
@@ -38,6 +40,30 @@ def table_7_2_runs(controller: str = "robust", overrides: dict[str, Any] | None 
     return [simulate(sc.plant, sc.controller, sc.reference, x0, sc.options) for x0 in table_7_2_initial_states()]
 
 
+#: Table 7.2 metric keys of ``published.toml`` -> (row label, Metrics attribute, the row reads an input).
+TABLE_7_2_METRICS: dict[str, tuple[str, str, bool]] = {
+    "ss": ("avg. max SS error", "ss_error", False),
+    "rms": ("avg. RMS error", "rms_error", False),
+    "urms": ("avg. RMS input", "rms_input", True),
+    "estd": ("error std", "std_error", False),
+    "ustd": ("input std", "std_input", True),
+}
+
+
+def table_7_2_entries(avg: Metrics) -> Iterator[tuple[str, str, str, str, float]]:
+    """(metric key, metric label, row, signal, value) of every Table 7.2 cell, in the thesis' order.
+
+    Parameters
+    ----------
+    avg : Metrics
+        One controller's metrics averaged over the five runs.
+    """
+    for key, (label, attr, is_input) in TABLE_7_2_METRICS.items():
+        for row, (output, inp) in TABLE_7_2_ROWS.items():
+            signal = inp if is_input else output
+            yield key, label, row, signal, getattr(avg, attr)[signal]
+
+
 def table_7_2_comparison(published: dict[str, Any], controller: str = "robust") -> list[dict[str, Any]]:
     """Rows (metric, row, thesis, ours, deviation %) of Table 7.2 for one controller column.
 
@@ -47,97 +73,46 @@ def table_7_2_comparison(published: dict[str, Any], controller: str = "robust") 
         The ``[table_7_2]`` table of ``shared/thesis_tables.toml``.
     controller : str
     """
-    from risefly.metrics import average_metrics, compute_metrics
-
     col = published["controller"].index(controller)
     avg = average_metrics([compute_metrics(r) for r in table_7_2_runs(controller)])
     rows = []
-    for key, label, source in (
-        ("ss", "avg. max SS error", "ss_error"),
-        ("rms", "avg. RMS error", "rms_error"),
-        ("urms", "avg. RMS input", "rms_input"),
-        ("estd", "error std", "std_error"),
-        ("ustd", "input std", "std_input"),
-    ):
-        for row, (output, inp) in TABLE_7_2_ROWS.items():
-            ours = getattr(avg, source)[inp if key in ("urms", "ustd") else output]
-            thesis = published[f"{key}_{row}"][col]
-            rows.append(
-                {
-                    "metric": label,
-                    "row": row,
-                    "signal": inp if key in ("urms", "ustd") else output,
-                    "thesis": thesis,
-                    "ours": ours,
-                    "deviation_pct": 100.0 * (ours - thesis) / thesis,
-                }
-            )
+    for key, label, row, signal, ours in table_7_2_entries(avg):
+        thesis = published[f"{key}_{row}"][col]
+        rows.append(
+            {
+                "metric": label,
+                "row": row,
+                "signal": signal,
+                "thesis": thesis,
+                "ours": ours,
+                "deviation_pct": 100.0 * (ours - thesis) / thesis,
+            }
+        )
     return rows
 
 
-#: The initial state the sweep tables (4.3, 4.4, 5.3, 6.3, 7.1) are run from: the thesis does not
-#: state it for them; (3.29) is the one state its Osprey chapters give.
-SWEEP_X0 = (1.0, 0.0, 0.2, 0.0, 0.0, 0.2, 0.2, 0.0)
-
-
-def _osprey_metrics(controller: dict[str, Any]):
-    from risefly.metrics import compute_metrics
-
-    sc = load_scenario("osprey", {"controller": controller, "x0": list(SWEEP_X0)})
-    rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
-    Q = getattr(sc.controller, "Q", None)
-    R = getattr(sc.controller, "R", None)
-    return compute_metrics(rec, Q, R), rec
-
-
 def sweep_tables(published: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
-    """Recompute Tables 4.3, 4.4, 5.3, 6.3 and 7.1 (sweeps over R, beta and K) from ``SWEEP_X0``.
+    """Recompute Tables 4.3, 4.4, 5.3, 6.3 and 7.1 (sweeps over R, beta and K).
 
-    J of Table 4.3 is compared as the *sum over samples* of 1/2 (e^T Q e + u^T R u), i.e. our
-    J (4.7) divided by dt: that is the convention the thesis' numbers follow (its J scales as R
-    times the sum of |u|^2 over the 10 001 samples). MSE is the mean of e^2 over samples and
-    outputs.
+    Runs the simulated sweep studies of the shipped catalogue (``thesis_studies.toml``: their
+    cases, from the osprey scenario's x(0) = (3.29), the thesis stating none) against
+    ``published``. J of Table 4.3 is the *sum over samples* of 1/2 (e^T Q e + u^T R u), i.e. our J
+    (4.7) divided by dt: the convention the thesis' numbers follow. MSE is the mean of e^2 over
+    samples and outputs.
     """
+    from risefly.studies.catalog import Catalog, load_catalog
+    from risefly.studies.runners import sweep_table
+
+    shipped = load_catalog()
+    catalog = Catalog(shipped.studies, shipped.rows, published)
     out: dict[str, list[dict[str, Any]]] = {}
-    t = published["table_4_3"]
-    rows = []
-    for Q, R, J in zip(t["Q"], t["R"], t["J"], strict=True):
-        m, rec = _osprey_metrics({"name": "robust_optimal", "R": R})
-        rows.append({"case": f"Q = {Q:g} I, R = {R:g} I", "thesis": J, "ours": m.J / rec.dt})
-    out["table_4_3 (J, robust optimal)"] = rows
-    t = published["table_4_4"]
-    rows = []
-    for name, Q, R, mse in zip(t["controller"], t["Q"], t["R"], t["mse"], strict=True):
-        spec: dict[str, Any] = {"name": name}
-        if name == "robust_optimal":
-            spec["R"] = R
-        m, _ = _osprey_metrics(spec)
-        rows.append(
-            {
-                "case": f"{name}" + (f", Q = {Q:g} I, R = {R:g} I" if name != "robust" else ""),
-                "thesis": mse,
-                "ours": m.mse_mean,
-            }
-        )
-    out["table_4_4 (MSE, gains (3.30))"] = rows
-    for key in ("table_5_3", "table_6_3"):
-        t = published[key]
-        rows = []
-        for name, K, beta, lam, mse in zip(t["controller"], t["K"], t["beta"], t["Lambda"], t["mse"], strict=True):
-            m, _ = _osprey_metrics({"name": name, "K": float(K), "beta": float(beta), "Lambda": float(lam)})
-            rows.append(
-                {"case": f"{name}, K = {K} I, beta = {beta} I, Lambda = {lam} I", "thesis": mse, "ours": m.mse_mean}
-            )
-        out[f"{key} (MSE)"] = rows
-    t = published["table_7_1"]
-    rows = []
-    for name, mse in zip(t["controller"], t["mse"], strict=True):
-        m, _ = _osprey_metrics({"name": name, "K": 100.0, "beta": 20.0, "Lambda": 2.0})
-        rows.append({"case": f"{name}, K = 100 I, beta = 20 I, Lambda = 2 I", "thesis": mse, "ours": m.mse_mean})
-    out["table_7_1 (MSE)"] = rows
-    for rows in out.values():
-        for r in rows:
-            r["deviation_pct"] = 100.0 * (r["ours"] - r["thesis"]) / r["thesis"]
+    for study in catalog.studies:
+        if study.kind != "sweep" or study.simulated_experiment:
+            continue
+        table = sweep_table(study, catalog)
+        out[f"Table {table.id}: {table.title}"] = [
+            {"case": c.row, "thesis": c.thesis, "ours": c.ours, "deviation_pct": c.deviation_pct} for c in table.cells
+        ]
     return out
 
 

@@ -23,18 +23,9 @@ from risefly.scenario import Scenario, deep_update, load_scenario
 from risefly.studies.catalog import Catalog, Study
 from risefly.studies.results import Cell, FigureResult, ResultTable, StudyResult
 from risefly.studies.robustness import robustness_runs
-from risefly.thesis import TABLE_7_2_ROWS, table_7_2_initial_states
+from risefly.thesis import table_7_2_entries, table_7_2_initial_states
 
 Tick = Callable[[int], None]
-
-#: Table 7.2 metric keys (published.toml) -> (row label, Metrics attribute, reads the input).
-PER_CONTROLLER_METRICS = {
-    "ss": ("avg. max SS error", "ss_error", False),
-    "rms": ("avg. RMS error", "rms_error", False),
-    "urms": ("avg. RMS input", "rms_input", True),
-    "estd": ("error std", "std_error", False),
-    "ustd": ("input std", "std_input", True),
-}
 
 
 def _reason(tab: Mapping[str, Any], metric: str, row: str, column: str) -> str:
@@ -93,7 +84,7 @@ def _metric_value(m: Metrics, metric: str, rec: SimulationRecord) -> float:
     raise ValueError(f"unknown sweep metric {metric}")
 
 
-def _initial_states(ctx: _Context, catalog: Catalog) -> tuple[dict, list[ResultTable], list[Cell]]:
+def _initial_states(ctx: _Context, catalog: Catalog) -> tuple[dict, list[ResultTable]]:
     study = ctx.study
     runs: dict[str, list[SimulationRecord]] = {}
     averages: dict[str, Metrics] = {}
@@ -106,39 +97,39 @@ def _initial_states(ctx: _Context, catalog: Catalog) -> tuple[dict, list[ResultT
         runs[name] = recs
         averages[name] = average_metrics([compute_metrics(r) for r in recs if r.e.shape[0] > 0])
     tables = []
+    # output and input names are distinct, so one map serves both kinds of row
     units = dict(zip(sc.plant.outputs, sc.plant.output_units, strict=False))
-    in_units = dict(zip(sc.plant.inputs, sc.plant.input_units, strict=False))
+    units.update(zip(sc.plant.inputs, sc.plant.input_units, strict=False))
     for tab in study.tables:
         pub = catalog.published[tab["published"]]
         kind = "beyond" if tab.get("beyond") else "simulation"
         table = ResultTable(str(tab["id"]), str(tab.get("title", "")))
         if tab.get("layout") == "per_controller":
-            for key, (label, attr, is_input) in PER_CONTROLLER_METRICS.items():
-                for row, (output, inp) in TABLE_7_2_ROWS.items():
-                    signal = inp if is_input else output
-                    for name in study.controllers:
-                        col = pub["controller"].index(name)
-                        ours = getattr(averages[name], attr)[signal]
-                        table.cells.append(
-                            Cell(
-                                table.id,
-                                f"{label}: {row} ({signal})",
-                                name,
-                                float(pub[f"{key}_{row}"][col]),
-                                ours,
-                                kind,
-                                _reason(tab, key, row, name),
-                                (in_units if is_input else units).get(signal, ""),
-                            )
+            entries = {name: list(table_7_2_entries(averages[name])) for name in study.controllers}
+            for i in range(len(entries[study.controllers[0]])):  # cells row by row, controllers across
+                for name in study.controllers:
+                    key, label, row, signal, ours = entries[name][i]
+                    table.cells.append(
+                        Cell(
+                            table.id,
+                            f"{label}: {row} ({signal})",
+                            name,
+                            float(pub[f"{key}_{row}"][pub["controller"].index(name)]),
+                            ours,
+                            kind,
+                            _reason(tab, key, row, name),
+                            units.get(signal, ""),
                         )
+                    )
         else:
             names = catalog.rows[tab["rows"]]
+            name = study.controllers[0]
             for output, thesis in zip(names, pub[tab["key"]], strict=True):
-                name = study.controllers[0]
                 ours = getattr(averages[name], tab["metric"])[output]
-                cell = Cell(table.id, output, name, float(thesis), ours, kind, "", units.get(output, ""))
-                cell.reason = _reason(tab, tab["key"], output, name)
-                table.cells.append(cell)
+                reason = _reason(tab, tab["key"], output, name)
+                table.cells.append(
+                    Cell(table.id, output, name, float(thesis), ours, kind, reason, units.get(output, ""))
+                )
         tables.append(table)
     timing: list[Cell] = []
     if study.timing:
@@ -158,7 +149,7 @@ def _initial_states(ctx: _Context, catalog: Catalog) -> tuple[dict, list[ResultT
                 )
             )
         tables.append(ResultTable("7.2-time", "Execution time of one 10 s run (thesis seconds vs ours)", timing))
-    return runs, tables, timing
+    return runs, tables
 
 
 def _sweep(ctx: _Context, catalog: Catalog) -> ResultTable:
@@ -177,6 +168,11 @@ def _sweep(ctx: _Context, catalog: Catalog) -> ResultTable:
             Cell(table.id, label, column, float(thesis), value, kind, _reason(tab, tab["key"], label, column))
         )
     return table
+
+
+def sweep_table(study: Study, catalog: Catalog) -> ResultTable:
+    """The table of a ``sweep`` study (its cases run against ``catalog.published``), no figures."""
+    return _sweep(_Context(study, lambda k: None), catalog)
 
 
 def _compare(ctx: _Context, catalog: Catalog) -> tuple[dict[str, SimulationRecord], list[ResultTable]]:
@@ -297,7 +293,7 @@ def run_study(
         data["record"] = ctx.simulate(sc)
         result.description = _describe(sc, study.overrides)
     elif study.kind == "initial_states":
-        data["runs"], result.tables, _ = _initial_states(ctx, catalog)
+        data["runs"], result.tables = _initial_states(ctx, catalog)
         result.description = _describe(ctx.scenario(), study.overrides) + (
             " Five runs per controller from x^i(0) = (i - 1) 1, i = 1..5 (7.1), x_m(0) = 0; averages over the runs."
         )
