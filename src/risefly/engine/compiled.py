@@ -93,7 +93,7 @@ def check_loop(plant: Plant, controller: Controller, reference: ReferenceModel, 
 
 def build_record(
     plant: Plant,
-    opt: SimOptions,
+    dt: float,
     t: np.ndarray,
     series: dict[str, np.ndarray],
     elapsed: float,
@@ -101,11 +101,14 @@ def build_record(
     status: int,
     index: int,
 ) -> SimulationRecord:
-    """Wrap sampled series (``x, x_m, y, y_m, u, u_cmd``) as a record; marks a divergence."""
+    """Wrap sampled series (``x, x_m, y, y_m, u, u_cmd``) as a record; marks a divergence.
+
+    ``status`` and ``index`` are the loop's codes (0 finished, 1 a state, 2 an input diverged).
+    """
     rec = SimulationRecord(
         t=t,
         **series,
-        dt=opt.dt,
+        dt=dt,
         states=plant.states,
         inputs=plant.inputs,
         outputs=plant.outputs,
@@ -215,4 +218,4 @@ def simulate(
         "u_cmd": R[:, cu + m :],
     }
     meta = {"controller": controller.name, "controller_state": cstate}
-    return build_record(plant, opt, np.arange(count) * opt.dt, series, elapsed, meta, status, index)
+    return build_record(plant, opt.dt, np.arange(count) * opt.dt, series, elapsed, meta, status, index)

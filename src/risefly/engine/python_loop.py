@@ -112,4 +112,4 @@ def simulate_python(
         )
     }
     meta = {"controller": controller.name, "engine": "python"}
-    return build_record(plant, opt, np.array(rows["t"]), series, elapsed, meta, status, index)
+    return build_record(plant, opt.dt, np.array(rows["t"]), series, elapsed, meta, status, index)

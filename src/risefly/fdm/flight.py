@@ -35,7 +35,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from risefly.controllers.dispatch import kind_tag
-from risefly.engine.compiled import SimOptions
+from risefly.engine.compiled import SimOptions, build_record
 from risefly.errors import DivergedError, InputError
 from risefly.fdm.jsbsim_plant import DEFAULT_INPUTS, DEFAULT_OUTPUTS, Disturbances, FlightCondition, JSBSimPlant
 from risefly.fdm.linearize import linearize, state_properties
@@ -261,26 +261,9 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:
         jsb.step(u_app)
         fdm_s += time.perf_counter() - f0
     series = {key: arr[:count] for key, arr in rows.items()}
-    rec = SimulationRecord(
-        t=t_grid[:count],
-        x=series["x"],
-        x_m=series["x_m"],
-        y=series["y"],
-        y_m=series["y_m"],
-        u=series["u"],
-        u_cmd=series["u_cmd"],
-        dt=dt,
-        states=linear.states,
-        inputs=linear.inputs,
-        outputs=linear.outputs,
-        state_units=linear.state_units,
-        input_units=linear.input_units,
-        output_units=linear.output_units,
-        status=status,
-        failure=failure,
-        simulate_s=ctrl_s + fdm_s,
-        meta={"controller": ctrl.name, "aircraft": jsb.aircraft},
-    )
+    meta = {"controller": ctrl.name, "aircraft": jsb.aircraft}
+    rec = build_record(linear, dt, t_grid[:count], series, ctrl_s + fdm_s, meta, 0, -1)
+    rec.status, rec.failure = status, failure  # the FDM's own failure, not one of the engine's codes
     flight = Flight(
         rec,
         jsb.aircraft,
