@@ -55,7 +55,9 @@ def _prepare(out: Path) -> Path:
         if build.exists():
             shutil.rmtree(build)
         build.mkdir(parents=True)
-        (build / ".write-test").write_text("", encoding="utf-8")
+        probe = build / ".write-test"
+        probe.write_text("", encoding="utf-8")
+        probe.unlink()
     except OSError as exc:
         raise InputError(
             f"cannot write the report to --out {out}: {exc.strerror or exc}; choose a writable directory"
@@ -115,7 +117,7 @@ def reproduce(
     try:
         for study in studies:
             t0 = time.perf_counter()
-            with _progress(study.simulations, study.id, progress, stream) as bar:
+            with _progress(study.simulations(quick), study.id, progress, stream) as bar:
                 try:
                     result = run_study(study, catalog, build, bar.update, quick)
                 except (RiseflyError, ValueError, ArithmeticError) as exc:  # the rest of the report still runs
@@ -142,7 +144,6 @@ def reproduce(
         "note": note,
         "selected_studies": [s.id for s in studies],
     }
-    (build / ".write-test").unlink(missing_ok=True)
     summary = write_report(build, results, meta)
     dest = out if not interrupted else out.parent / f"{out.name}.incomplete"
     _swap_in(build, dest)

@@ -33,6 +33,9 @@ PLOTS = (
     "robustness",
 )
 
+#: Robustness draws per controller in ``--quick`` mode.
+QUICK_DRAWS = 20
+
 #: Chapter keys in report order, with their headings.
 CHAPTERS = {
     "3": "Chapter 3 - Robust control",
@@ -65,8 +68,11 @@ class Study:
     seed: int = 0
     tanh_gain: float = 5.0
 
-    @property
-    def simulations(self) -> int:
+    def draws_for(self, quick: bool) -> int:
+        """Robustness draws actually run (``--quick`` caps them at :data:`QUICK_DRAWS`)."""
+        return min(self.draws, QUICK_DRAWS) if quick else self.draws
+
+    def simulations(self, quick: bool = False) -> int:
         """How many closed-loop simulations the study runs (progress-bar units)."""
         if self.kind == "initial_states":
             return 5 * len(self.controllers)
@@ -75,7 +81,7 @@ class Study:
         if self.kind == "compare":
             return len(self.controllers)
         if self.kind == "robustness":
-            return self.draws * len(self.controllers)
+            return self.draws_for(quick) * len(self.controllers)
         return 1
 
 

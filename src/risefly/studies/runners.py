@@ -52,7 +52,6 @@ class _Context:
         self.tick = tick
         self.simulate_s = 0.0
         self.simulations = 0
-        self.draws = study.draws
         self.failures: list[str] = []
 
     def scenario(self, extra: Mapping[str, Any] | None = None) -> Scenario:
@@ -237,9 +236,8 @@ def _limits_tables(study: Study, catalog: Catalog) -> list[ResultTable]:
     return tables
 
 
-def _robustness(ctx: _Context) -> tuple[dict[str, Any], list[ResultTable]]:
+def _robustness(ctx: _Context, draws: int) -> tuple[dict[str, Any], list[ResultTable]]:
     study = ctx.study
-    draws = ctx.draws
     results = robustness_runs(
         study.scenario, study.controllers, study.spread, draws, study.seed, ctx.tick, study.overrides
     )
@@ -276,7 +274,7 @@ def run_study(
     tick : callable, optional
         Called with the number of simulations just finished (progress).
     quick : bool
-        Smoke-test mode: robustness studies use at most 20 draws, figures a lower resolution.
+        Smoke-test mode: robustness studies use at most ``QUICK_DRAWS`` draws, figures a lower resolution.
 
     Returns
     -------
@@ -285,7 +283,6 @@ def run_study(
     from risefly.report.figures import draw
 
     ctx = _Context(study, tick or (lambda k: None))
-    ctx.draws = min(study.draws, 20) if quick else study.draws
     result = StudyResult(study.id, study.chapter, study.title, simulated_experiment=study.simulated_experiment)
     data: dict[str, Any] = {}
     if study.kind == "run":
@@ -304,7 +301,7 @@ def run_study(
         data["records"], result.tables = _compare(ctx, catalog)
         result.description = _describe(ctx.scenario(), study.overrides)
     elif study.kind == "robustness":
-        data["robustness"], result.tables = _robustness(ctx)
+        data["robustness"], result.tables = _robustness(ctx, study.draws_for(quick))
         result.description = (
             _describe(ctx.scenario(), study.overrides)
             + f" Every entry of A and B is scaled by an independent factor uniform in [1 - {study.spread:g},"
