@@ -187,7 +187,7 @@ def fly(
     linear = linearize(jsb)
     if jsb.outputs == DEFAULT_OUTPUTS:
         # the thesis' decoupling assumption: longitudinal (v, alpha, q, theta) / lateral subsystems
-        linear = Plant(**{**_fields(linear), "subsystems": (((0, 1, 2, 3), (0, 1)), ((4, 5, 6, 7), (2, 3)))})
+        linear = linear.with_subsystems((((0, 1, 2, 3), (0, 1)), ((4, 5, 6, 7), (2, 3))))
     trim = jsb.trim()  # FGLinearization perturbs the model: re-trim before flying
     jsb.start_disturbances()
     reference = first_order_reference(linear, REFERENCE_BANDWIDTH, manoeuvre_specs(jsb.outputs, manoeuvre))
@@ -198,10 +198,6 @@ def fly(
 
     D = np.asarray(sdu_decomposition(linear.omega).D, dtype=float).tolist()
     return _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon)
-
-
-def _fields(p: Plant) -> dict[str, Any]:
-    return {k: getattr(p, k) for k in p.__dataclass_fields__ if not k.startswith("_")}
 
 
 def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -91,7 +91,11 @@ class FlightCondition:
             raise InputError(f"altitude must be >= 0 ft, got {self.altitude_ft}")
 
 
-@dataclass
+#: Milspec turbulence level -> (JSBSim severity index, wind speed at 20 ft AGL [ft/s]).
+TURBULENCE = {"none": (0, 0.0), "light": (3, 25.0), "moderate": (4, 50.0), "severe": (6, 75.0)}
+
+
+@dataclass(frozen=True)
 class Disturbances:
     """Optional atmosphere: steady wind, JSBSim's cosine gust and Milspec turbulence.
 
@@ -110,14 +114,10 @@ class Disturbances:
     gust_fps: float = 0.0
     gust_start_s: float = 5.0
     turbulence: str = "none"
-    _gust_started: bool = field(default=False, repr=False)
-
-    SEVERITY = {"none": 0, "light": 3, "moderate": 4, "severe": 6}  # noqa: RUF012 (class constant)
-    WIND20 = {"none": 0.0, "light": 25.0, "moderate": 50.0, "severe": 75.0}  # noqa: RUF012 (ft/s at 20 ft)
 
     def __post_init__(self) -> None:
-        if self.turbulence not in self.SEVERITY:
-            raise InputError(f"turbulence must be one of {', '.join(self.SEVERITY)}, got {self.turbulence!r}")
+        if self.turbulence not in TURBULENCE:
+            raise InputError(f"turbulence must be one of {', '.join(TURBULENCE)}, got {self.turbulence!r}")
 
 
 class JSBSimPlant:
@@ -184,6 +184,7 @@ class JSBSimPlant:
         self.u_trim = np.zeros(len(self.inputs))
         self.trim_report: dict[str, Any] = {}
         self.t = 0.0
+        self._gust_started = False
 
     # ------------------------------------------------------------------ set-up
     def trim(self) -> dict[str, Any]:
@@ -253,9 +254,10 @@ class JSBSimPlant:
         fdm["atmosphere/wind-down-fps"] = down
         if d.turbulence != "none":
             fdm["atmosphere/turb-type"] = 3
-            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = d.WIND20[d.turbulence]
-            fdm["atmosphere/turbulence/milspec/severity"] = d.SEVERITY[d.turbulence]
-        d._gust_started = False
+            severity, wind20 = TURBULENCE[d.turbulence]
+            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = wind20
+            fdm["atmosphere/turbulence/milspec/severity"] = severity
+        self._gust_started = False
 
     # ------------------------------------------------------------------ stepping
     def _raw_outputs(self) -> np.ndarray:
@@ -275,7 +277,7 @@ class JSBSimPlant:
         for name, trim, value in zip(self.inputs, self.u_trim, u, strict=True):
             fdm[INPUTS[name][0]] = trim + value
         d = self.disturbances
-        if d.gust_fps and not d._gust_started and self.t >= d.gust_start_s:
+        if d.gust_fps and not self._gust_started and self.t >= d.gust_start_s:
             fdm["atmosphere/cosine-gust/startup-duration-sec"] = 0.5
             fdm["atmosphere/cosine-gust/steady-duration-sec"] = 1.0
             fdm["atmosphere/cosine-gust/end-duration-sec"] = 0.5
@@ -283,7 +285,7 @@ class JSBSimPlant:
             fdm["atmosphere/cosine-gust/frame"] = 2  # body frame
             fdm["atmosphere/cosine-gust/Z-velocity-ft_sec"] = 1.0
             fdm["atmosphere/cosine-gust/start"] = 1
-            d._gust_started = True
+            self._gust_started = True
         for _ in range(self.substeps):
             fdm.run()
         self.t += self.dt

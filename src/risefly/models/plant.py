@@ -302,6 +302,10 @@ class Plant:
         """A copy of this plant with another gust (``None`` removes it)."""
         return _replace(self, gust=gust)
 
+    def with_subsystems(self, subsystems: tuple[tuple[tuple[int, ...], tuple[int, ...]], ...]) -> Plant:
+        """A copy with declared decoupled subsystems (state indices, output indices) each."""
+        return _replace(self, subsystems=subsystems)
+
     def with_matrices(self, A: np.ndarray | None = None, B: np.ndarray | None = None) -> Plant:
         """A copy with perturbed A and/or B (for robustness studies); names and f are kept."""
         return _replace(self, A=self.A if A is None else A, B=self.B if B is None else B)
