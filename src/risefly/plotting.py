@@ -11,6 +11,16 @@ from pathlib import Path
 from risefly.record import SimulationRecord
 
 
+def pyplot():
+    """The pyplot module on matplotlib's file-only Agg backend (no display needed), imported on first use."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _grid(count: int) -> tuple[int, int]:
     cols = 2 if count > 1 else 1
     return (count + cols - 1) // cols, cols
@@ -30,11 +40,7 @@ def plot_record(rec: SimulationRecord, directory: str | Path, title: str = "") -
     -------
     list of Path
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     written = []

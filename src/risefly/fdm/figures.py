@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from risefly.fdm.flight import Flight
+from risefly.plotting import pyplot
 
 
 def plot_flight(flight: Flight, directory: str | Path) -> list[Path]:
@@ -21,11 +22,7 @@ def plot_flight(flight: Flight, directory: str | Path) -> list[Path]:
     -------
     list of Path
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     t = flight.record.t

@@ -12,18 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from risefly.plotting import pyplot
 from risefly.record import SimulationRecord
 
 _COLORS = ("C0", "C1", "C2", "C3", "C4", "C5", "C6")
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _label(name: str, unit: str) -> str:
@@ -35,7 +27,7 @@ def _unit(names: tuple[str, ...], units: tuple[str, ...], name: str) -> str:
 
 
 def _panels(count: int, height: float = 2.3):
-    plt = _plt()
+    plt = pyplot()
     cols = 2 if count > 1 else 1
     rows = (count + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, height * rows + 0.4), squeeze=False, sharex=True)
@@ -48,7 +40,7 @@ def _panels(count: int, height: float = 2.3):
 
 
 def _single():
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 3.2))
     ax.set_xlabel("t [s]")
     return fig, ax
@@ -144,7 +136,7 @@ def _robustness(spec: dict[str, Any], data: dict[str, Any]):
     results = data["robustness"]
     names = list(results)
     finite = [r.scores[np.isfinite(r.scores)] for r in results.values()]
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.6, 3.6))
     ax.boxplot([f if f.size else np.array([np.nan]) for f in finite], whis=(5, 95), showfliers=True)
     ax.set_xticks(range(1, len(names) + 1))
@@ -193,5 +185,5 @@ def draw(spec: dict[str, Any], data: dict[str, Any], path: Path, dpi: int = 90) 
     fig.suptitle(f"Fig. {spec['id']}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
-    _plt().close(fig)
+    pyplot().close(fig)
     return path
