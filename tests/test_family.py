@@ -125,6 +125,29 @@ def test_family_never_reads_the_plant_state(cls_name):
         assert np.array_equal(ua, ub) and np.all(np.isfinite(ua))
 
 
+def test_network_activation_is_tanh_to_float64_accuracy():
+    # tanh_fast replaces libm tanh in the network's features (6.11) so that they vectorise; it
+    # must be tanh: absolute and relative error against np.tanh, tiny arguments, saturation, signs
+    from numba import njit
+
+    from risefly.controllers.learning import tanh_fast
+
+    @njit(error_model="numpy")
+    def apply(v, out):
+        for i in range(v.shape[0]):
+            out[i] = tanh_fast(v[i])
+
+    tiny = np.geomspace(1e-300, 1.0, 20001)
+    v = np.concatenate([np.linspace(-25.0, 25.0, 500001), tiny, -tiny, [0.0, 19.0, -19.0, 1e300, np.inf, -np.inf]])
+    out = np.empty_like(v)
+    apply(v, out)
+    exact = np.tanh(v)
+    assert np.max(np.abs(out - exact)) <= 2.3e-16
+    nonzero = exact != 0.0
+    assert np.max(np.abs(out - exact)[nonzero] / np.abs(exact[nonzero])) <= 4.5e-16
+    assert np.array_equal(np.sign(out), np.sign(exact))
+
+
 def test_adaptive_needs_reference_signals():
     c = RobustAdaptiveController(D=[1, 1], K=1, beta=1, Lambda=1, C=np.eye(2, 4), pairs=[(0, 0)])
     c.reset(1e-3)

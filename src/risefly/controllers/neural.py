@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from risefly.controllers.learning import estimate_from_state, learning_feedforward, learning_state_size, tanh_exp
+from risefly.controllers.learning import estimate_from_state, learning_feedforward, learning_state_size, tanh_fast
 from risefly.controllers.robust import FAST, RobustController, robust_step
 from risefly.validation import positive_scalar, positive_vector
 
@@ -32,11 +32,10 @@ def neural_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (docum
     po = 2 + 4 * m
     so = 1 + 3 * m
     fo = so + learning_state_size(m, m, q)
+    f = state[fo : fo + q]  # one view, indexed by the counter: this loop vectorises (tanh_fast)
     for k in range(q):
-        state[fo + k] = tanh_exp(ref[k])
-    learning_feedforward(
-        params, po, state, so, first, dt, e, params[2 : 2 + m], params[2 + 2 * m : 2 + 3 * m], state[fo : fo + q], q, u
-    )
+        f[k] = tanh_fast(ref[k])
+    learning_feedforward(params, po, state, so, first, dt, e, params[2 : 2 + m], params[2 + 2 * m : 2 + 3 * m], f, q, u)
 
 
 class NeuralRobustController(RobustController):
