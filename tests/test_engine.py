@@ -184,3 +184,17 @@ def test_compiled_engine_matches_python_loop_for_every_controller(name):
     sa, sb = a.meta["controller_state"], b.meta["controller_state"]
     assert np.any(sa != sc.controller.initial_state())
     np.testing.assert_allclose(sa, sb, rtol=1e-8, atol=1e-8)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_reference_state_is_the_same_when_its_first_stage_is_reused(integrator):
+    # controllers that read x_m' hand it to the integrator's first stage; the reference model's
+    # trajectory must not depend on which controller runs (substeps = 2: only substep 0 reuses it)
+    options = SimOptions(horizon=2.0, integrator=integrator, substeps=2)
+    runs = {}
+    for name in ("robust", "nn_robust", "lqr"):
+        sc = load_scenario("osprey", {"controller": {"name": name}})
+        runs[name] = simulate(sc.plant, sc.controller, sc.reference, sc.x0, options)
+    assert np.any(runs["robust"].x_m != 0.0)
+    for name in ("nn_robust", "lqr"):
+        np.testing.assert_allclose(runs[name].x_m, runs["robust"].x_m, rtol=0, atol=1e-13, err_msg=name)

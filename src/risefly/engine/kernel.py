@@ -70,17 +70,17 @@ def _nl(code, v):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
-def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, gust_on, dx, dxm):
+def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, gust_on, dx, dxm, given, xm_dot):
     """Dx = A x + f(x, t) + B u + d(t), dxm = A_m x_m + B_m u_m; returns d_g' (airspeed after onset).
 
     ``gust`` is (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]);
     ``dist`` is None or (vector, [start, stop]); ``gust_on`` is the gust's flag, read once per run by
-    the caller.
+    the caller. ``given``: dxm is ``xm_dot`` (x_m' the controller's signals already hold at t_k).
     """
     n = x.shape[0]
     for i in range(n):
         dx[i] = _row(A, i, x) + _row(B, i, u)
-        dxm[i] = _row(Am, i, xm) + _row_of(Bm, i, um, row)
+        dxm[i] = xm_dot[i] if given else _row(Am, i, xm) + _row_of(Bm, i, um, row)
     nl_state, nl_of, nl_fun, nl_coef = nl
     for k in range(nl_coef.shape[0]):
         dx[nl_state[k]] += nl_coef[k] * _nl(nl_fun[k], x[nl_of[k]])
@@ -186,6 +186,7 @@ def run_loop(
     per = 2 * substeps if rk4 else substeps
     gust_on = gust[1][0] != 0.0
     lim_on, u_sat, u_rate = limits
+    xm_dot = sig[n : 2 * n]
     for k in range(n_steps + 1):
         t = k * dt
         for i in range(m):
@@ -229,9 +230,29 @@ def run_loop(
             break
         for s in range(substeps):
             ts = t + s * h
+            # the first stage at (t_k, x_m(t_k)) is the x_m' just computed for the controller
+            reuse = xm_signals is not None and s == 0
             if not rk4:
                 g1 = _derivative(
-                    x, xm, d_g, u, um_table, k * per + s, ts, A, B, Am, Bm, nl, gust, dist, gust_on, k1, m1
+                    x,
+                    xm,
+                    d_g,
+                    u,
+                    um_table,
+                    k * per + s,
+                    ts,
+                    A,
+                    B,
+                    Am,
+                    Bm,
+                    nl,
+                    gust,
+                    dist,
+                    gust_on,
+                    k1,
+                    m1,
+                    reuse,
+                    xm_dot,
                 )
                 for i in range(n):
                     x[i] += h * k1[i]
@@ -239,7 +260,9 @@ def run_loop(
                 d_g += h * g1
             else:
                 r = k * per + 2 * s
-                g1 = _derivative(x, xm, d_g, u, um_table, r, ts, A, B, Am, Bm, nl, gust, dist, gust_on, k1, m1)
+                g1 = _derivative(
+                    x, xm, d_g, u, um_table, r, ts, A, B, Am, Bm, nl, gust, dist, gust_on, k1, m1, reuse, xm_dot
+                )
                 for i in range(n):
                     xt[i] = x[i] + 0.5 * h * k1[i]
                     xmt[i] = xm[i] + 0.5 * h * m1[i]
@@ -261,6 +284,8 @@ def run_loop(
                     gust_on,
                     k2,
                     m2,
+                    False,
+                    xm_dot,
                 )
                 for i in range(n):
                     xt[i] = x[i] + 0.5 * h * k2[i]
@@ -283,6 +308,8 @@ def run_loop(
                     gust_on,
                     k3,
                     m3,
+                    False,
+                    xm_dot,
                 )
                 for i in range(n):
                     xt[i] = x[i] + h * k3[i]
@@ -305,6 +332,8 @@ def run_loop(
                     gust_on,
                     k4,
                     m4,
+                    False,
+                    xm_dot,
                 )
                 for i in range(n):
                     x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
