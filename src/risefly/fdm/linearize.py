@@ -31,7 +31,7 @@ STATES = {
     "yaw_rate": "R",
     "bank_angle": "Phi",
 }
-STATE_UNITS = ("m/s", "rad", "rad/s", "rad", "rad", "rad/s", "rad/s", "rad")
+STATE_UNITS = tuple(OUTPUTS[s][2] for s in STATES)  # every state is also a trackable output
 
 #: risefly input name -> JSBSim linearisation input name.
 LIN_INPUTS = {"elevator": "DeCmd", "throttle": "ThtlCmd", "aileron": "DaCmd", "rudder": "DrCmd"}
@@ -39,17 +39,7 @@ LIN_INPUTS = {"elevator": "DeCmd", "throttle": "ThtlCmd", "aileron": "DaCmd", "r
 
 def state_properties() -> list[tuple[str, float]]:
     """(JSBSim property, scale) of each linear state, to read the plant's state deviation."""
-    props = {
-        "velocity": ("velocities/vt-fps", FT),
-        "angle_of_attack": ("aero/alpha-rad", 1.0),
-        "pitch_rate": ("velocities/q-rad_sec", 1.0),
-        "pitch_angle": ("attitude/theta-rad", 1.0),
-        "sideslip": ("aero/beta-rad", 1.0),
-        "roll_rate": ("velocities/p-rad_sec", 1.0),
-        "yaw_rate": ("velocities/r-rad_sec", 1.0),
-        "bank_angle": ("attitude/phi-rad", 1.0),
-    }
-    return [props[s] for s in STATES]
+    return [OUTPUTS[s][:2] for s in STATES]
 
 
 def linearize(jsb: JSBSimPlant) -> Plant:
