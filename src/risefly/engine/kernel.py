@@ -70,13 +70,17 @@ def _nl(code, v):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
-def _derivative(x, xm, d_g, u, um, row, t, A, B, Am, Bm, nl, gust, dist, gust_on, dx, dxm, given, xm_dot):
+def _derivative(x, xm, d_g, u, row, t, plant, reference, dist, dx, dxm, given, xm_dot):
     """Dx = A x + f(x, t) + B u + d(t), dxm = A_m x_m + B_m u_m; returns d_g' (airspeed after onset).
 
-    ``gust`` is (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]);
-    ``dist`` is None or (vector, [start, stop]); ``gust_on`` is the gust's flag, read once per run by
-    the caller. ``given``: dxm is ``xm_dot`` (x_m' the controller's signals already hold at t_k).
+    ``plant`` is (A, B, nl, gust, gust_on), ``gust`` (vector, [enabled, U_ds, H, V0, onset,
+    velocity_index, airspeed_offset]) and ``gust_on`` its flag, read once per run by the caller;
+    ``reference`` is (A_m, B_m, um_table), u_m read from row ``row``; ``dist`` is None or
+    (vector, [start, stop]) (a separate argument: its None is pruned at compile time).
+    ``given``: dxm is ``xm_dot`` (x_m' the controller's signals already hold at t_k).
     """
+    A, B, nl, gust, gust_on = plant
+    Am, Bm, um = reference
     n = x.shape[0]
     for i in range(n):
         dx[i] = _row(A, i, x) + _row(B, i, u)
@@ -187,6 +191,9 @@ def run_loop(
     gust_on = gust[1][0] != 0.0
     lim_on, u_sat, u_rate = limits
     xm_dot = sig[n : 2 * n]
+    plant = (A, B, nl, gust, gust_on)
+    reference = (Am, Bm, um_table)
+    hh = 0.5 * h
     for k in range(n_steps + 1):
         t = k * dt
         for i in range(m):
@@ -233,108 +240,30 @@ def run_loop(
             # the first stage at (t_k, x_m(t_k)) is the x_m' just computed for the controller
             reuse = xm_signals is not None and s == 0
             if not rk4:
-                g1 = _derivative(
-                    x,
-                    xm,
-                    d_g,
-                    u,
-                    um_table,
-                    k * per + s,
-                    ts,
-                    A,
-                    B,
-                    Am,
-                    Bm,
-                    nl,
-                    gust,
-                    dist,
-                    gust_on,
-                    k1,
-                    m1,
-                    reuse,
-                    xm_dot,
-                )
+                g1 = _derivative(x, xm, d_g, u, k * per + s, ts, plant, reference, dist, k1, m1, reuse, xm_dot)
                 for i in range(n):
                     x[i] += h * k1[i]
                     xm[i] += h * m1[i]
                 d_g += h * g1
             else:
                 r = k * per + 2 * s
-                g1 = _derivative(
-                    x, xm, d_g, u, um_table, r, ts, A, B, Am, Bm, nl, gust, dist, gust_on, k1, m1, reuse, xm_dot
-                )
+                g1 = _derivative(x, xm, d_g, u, r, ts, plant, reference, dist, k1, m1, reuse, xm_dot)
                 for i in range(n):
-                    xt[i] = x[i] + 0.5 * h * k1[i]
-                    xmt[i] = xm[i] + 0.5 * h * m1[i]
+                    xt[i] = x[i] + hh * k1[i]
+                    xmt[i] = xm[i] + hh * m1[i]
                 g2 = _derivative(
-                    xt,
-                    xmt,
-                    d_g + 0.5 * h * g1,
-                    u,
-                    um_table,
-                    r + 1,
-                    ts + 0.5 * h,
-                    A,
-                    B,
-                    Am,
-                    Bm,
-                    nl,
-                    gust,
-                    dist,
-                    gust_on,
-                    k2,
-                    m2,
-                    False,
-                    xm_dot,
+                    xt, xmt, d_g + hh * g1, u, r + 1, ts + hh, plant, reference, dist, k2, m2, False, xm_dot
                 )
                 for i in range(n):
-                    xt[i] = x[i] + 0.5 * h * k2[i]
-                    xmt[i] = xm[i] + 0.5 * h * m2[i]
+                    xt[i] = x[i] + hh * k2[i]
+                    xmt[i] = xm[i] + hh * m2[i]
                 g3 = _derivative(
-                    xt,
-                    xmt,
-                    d_g + 0.5 * h * g2,
-                    u,
-                    um_table,
-                    r + 1,
-                    ts + 0.5 * h,
-                    A,
-                    B,
-                    Am,
-                    Bm,
-                    nl,
-                    gust,
-                    dist,
-                    gust_on,
-                    k3,
-                    m3,
-                    False,
-                    xm_dot,
+                    xt, xmt, d_g + hh * g2, u, r + 1, ts + hh, plant, reference, dist, k3, m3, False, xm_dot
                 )
                 for i in range(n):
                     xt[i] = x[i] + h * k3[i]
                     xmt[i] = xm[i] + h * m3[i]
-                g4 = _derivative(
-                    xt,
-                    xmt,
-                    d_g + h * g3,
-                    u,
-                    um_table,
-                    r + 2,
-                    ts + h,
-                    A,
-                    B,
-                    Am,
-                    Bm,
-                    nl,
-                    gust,
-                    dist,
-                    gust_on,
-                    k4,
-                    m4,
-                    False,
-                    xm_dot,
-                )
+                g4 = _derivative(xt, xmt, d_g + h * g3, u, r + 2, ts + h, plant, reference, dist, k4, m4, False, xm_dot)
                 for i in range(n):
                     x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
                     xm[i] += h / 6.0 * (m1[i] + 2.0 * m2[i] + 2.0 * m3[i] + m4[i])
