@@ -35,8 +35,10 @@ from numba import njit
 
 from risefly.controllers.robust import FAST
 
-# e^r - 1 on |r| <= ln 2 / 2 by its Taylor polynomial, coefficients 1/j! (truncation < 5e-18)
-_C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9, _C10, _C11, _C12, _C13 = (1.0 / math.factorial(j) for j in range(1, 14))
+# e^r - 1 on |r| <= ln 2 / 2 by its Taylor polynomial: Horner coefficients 1/13! .. 1/1!
+# (truncation < 5e-18); 2^k bit by bit: (bit, 2^bit) from the highest bit k can have (k <= 55)
+_EXPM1_TAYLOR = tuple(1.0 / math.factorial(j) for j in range(13, 0, -1))
+_POWERS_OF_TWO = tuple((float(b), 2.0**b) for b in (32, 16, 8, 4, 2, 1))
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 split so that k * _LN2_HI is exact (fdlibm's constants)
 _LN2_LO = 1.90821492927058770002e-10
 
@@ -56,37 +58,15 @@ def tanh_fast(v):
     y = 2.0 * a
     k = np.floor(y * 1.4426950408889634 + 0.5)
     r = (y - k * _LN2_HI) - k * _LN2_LO
-    q = _C13
-    q = q * r + _C12
-    q = q * r + _C11
-    q = q * r + _C10
-    q = q * r + _C9
-    q = q * r + _C8
-    q = q * r + _C7
-    q = q * r + _C6
-    q = q * r + _C5
-    q = q * r + _C4
-    q = q * r + _C3
-    q = q * r + _C2
-    q = q * r + _C1
+    q = 0.0
+    for coef in _EXPM1_TAYLOR:
+        q = q * r + coef
     q = q * r
-    s = 1.0  # 2^k, bit by bit of k
-    c = k >= 32.0
-    s = s * (4294967296.0 if c else 1.0)
-    k = k - (32.0 if c else 0.0)
-    c = k >= 16.0
-    s = s * (65536.0 if c else 1.0)
-    k = k - (16.0 if c else 0.0)
-    c = k >= 8.0
-    s = s * (256.0 if c else 1.0)
-    k = k - (8.0 if c else 0.0)
-    c = k >= 4.0
-    s = s * (16.0 if c else 1.0)
-    k = k - (4.0 if c else 0.0)
-    c = k >= 2.0
-    s = s * (4.0 if c else 1.0)
-    k = k - (2.0 if c else 0.0)
-    s = s * (2.0 if k >= 1.0 else 1.0)
+    s = 1.0  # 2^k; selects, no branch
+    for bit, factor in _POWERS_OF_TWO:
+        c = k >= bit
+        s = s * (factor if c else 1.0)
+        k = k - (bit if c else 0.0)
     em1 = s * q + (s - 1.0)
     t = em1 / (em1 + 2.0)
     return t if v >= 0.0 else -t
