@@ -1,0 +1,265 @@
+"""Step an exported C controller from Python, like any risefly controller (ctypes, compiled on demand).
+
+:func:`compile_controller` writes the generated files and a small shim next to them, compiles
+them with the system C compiler (``$CC``, else ``cc``) into a shared library in a cache
+directory keyed by the sources' hash (``$RISEFLY_C_CACHE``, else ``~/.cache/risefly/c``), and
+loads it. :class:`CController` has the :class:`risefly.controllers.Controller` stepping protocol
+(``reset(dt)``, ``step(t, y, y_m, x_m=..., ...)``, ``state``), so the C code runs inside
+:func:`risefly.engine.simulate_python`, a JSBSim loop or a rig loop unchanged.
+
+The shim converts float64 arrays to the exported precision and back; the controller files
+themselves are compiled exactly as generated (``-std=c99 -O2``, no fast-math).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from risefly.controllers.base import Controller
+from risefly.errors import InputError
+from risefly.export.generator import ExportedController, generate
+from risefly.validation import as_vector, positive_scalar
+
+__all__ = ["CController", "CLibrary", "cache_dir", "compile_controller", "compiler"]
+
+_SHIM = """\
+#include <stddef.h>
+#include "{base}.h"
+typedef {p}_real real;
+size_t shim_sizeof_params(void) {{ return sizeof({p}_params); }}
+size_t shim_sizeof_state(void) {{ return sizeof({p}_state); }}
+void shim_default_params({p}_params *p) {{ const {p}_params v = {up}_PARAMS_INIT; *p = v; }}
+void shim_set_dt({p}_params *p, double dt) {{ p->dt = (real)dt; }}
+int shim_init(const {p}_params *p, {p}_state *s) {{ return {p}_init(p, s); }}
+static void load(real *dst, const double *src, int n) {{ int i; for (i = 0; i < n; ++i) dst[i] = (real)src[i]; }}
+void shim_step(const {p}_params *p, {p}_state *s, const double *y, const double *ym, const double *ref, double *u)
+{{
+    real yy[{up}_M], yym[{up}_M], rr[{nref}], uu[{up}_M];
+    int i;
+    load(yy, y, {up}_M);
+    load(yym, ym, {up}_M);
+    if (ref) load(rr, ref, {nref});
+    {p}_step(p, s, yy, yym, ref ? rr : NULL, uu);
+    for (i = 0; i < {up}_M; ++i) u[i] = (double)uu[i];
+}}
+/* n samples of recorded inputs (rows of Y, YM, REF), commands into U: one call per run */
+void shim_run(const {p}_params *p, {p}_state *s, long n, const double *Y, const double *YM, const double *REF,
+    double *U)
+{{
+    long k;
+    for (k = 0; k < n; ++k)
+        shim_step(p, s, Y + k * {up}_M, YM + k * {up}_M, REF ? REF + k * {nref} : NULL, U + k * {up}_M);
+}}
+void shim_limit(const {p}_params *p, {p}_state *s, const double *y, const double *ym, const double *u,
+    const double *umax, double *uapp)
+{{
+    real a[{up}_M], b[{up}_M], c[{up}_M], d[{up}_M], o[{up}_M];
+    int i;
+    load(a, y, {up}_M); load(b, ym, {up}_M); load(c, u, {up}_M); load(d, umax, {up}_M);
+    {p}_limit(p, s, a, b, c, d, o);
+    for (i = 0; i < {up}_M; ++i) uapp[i] = (double)o[i];
+}}
+void shim_state(const {p}_state *s, double *out)
+{{
+    const real *w = (const real *)s;
+    size_t i;
+    for (i = 0; i < sizeof(*s) / sizeof(real); ++i) out[i] = (double)w[i];
+}}
+"""
+
+_DOUBLE = ctypes.POINTER(ctypes.c_double)
+
+
+def compiler() -> str | None:
+    """The system C compiler (``$CC`` or ``cc``), or None where there is none."""
+    cc = os.environ.get("CC", "cc")
+    return shutil.which(cc)
+
+
+def cache_dir() -> Path:
+    """Where compiled controllers are kept (``$RISEFLY_C_CACHE`` or ``~/.cache/risefly/c``)."""
+    root = os.environ.get("RISEFLY_C_CACHE")
+    return Path(root) if root else Path.home() / ".cache" / "risefly" / "c"
+
+
+class CLibrary:
+    """A loaded shared library of one exported controller (see :func:`compile_controller`)."""
+
+    def __init__(self, path: Path, exported: ExportedController) -> None:
+        self.path = path
+        self.exported = exported
+        lib = ctypes.CDLL(str(path))
+        vp = ctypes.c_void_p
+        for name, args, res in (
+            ("shim_sizeof_params", [], ctypes.c_size_t),
+            ("shim_sizeof_state", [], ctypes.c_size_t),
+            ("shim_default_params", [vp], None),
+            ("shim_set_dt", [vp, ctypes.c_double], None),
+            ("shim_init", [vp, vp], ctypes.c_int),
+            ("shim_step", [vp, vp, _DOUBLE, _DOUBLE, _DOUBLE, _DOUBLE], None),
+            ("shim_run", [vp, vp, ctypes.c_long, _DOUBLE, _DOUBLE, _DOUBLE, _DOUBLE], None),
+            ("shim_limit", [vp, vp, _DOUBLE, _DOUBLE, _DOUBLE, _DOUBLE, _DOUBLE], None),
+            ("shim_state", [vp, _DOUBLE], None),
+        ):
+            fn = getattr(lib, name)
+            fn.argtypes, fn.restype = args, res
+        self.lib = lib
+        self.sizeof_params = int(lib.shim_sizeof_params())
+        self.sizeof_state = int(lib.shim_sizeof_state())
+
+
+def compile_controller(exported: ExportedController, flags: tuple[str, ...] = ("-O2",)) -> CLibrary:
+    """Compile ``exported`` (as generated) plus the binding shim into a cached shared library.
+
+    Raises
+    ------
+    InputError
+        When there is no C compiler, or it rejects the code (its first error line is quoted).
+    """
+    cc = compiler()
+    if cc is None:
+        raise InputError("no C compiler found: install one (e.g. apt-get install gcc) or set CC")
+    lay = exported.layout
+    nref = 3 * lay.sizes["N"][0] if lay.reads_ref else 1
+    shim = _SHIM.format(base=exported.base, p=exported.prefix, up=f"RF_{exported.name.upper()}", nref=nref)
+    all_flags = ["-std=c99", "-fPIC", "-shared", *flags]
+    key = hashlib.sha256("\0".join([exported.header, exported.source, shim, cc, *all_flags]).encode()).hexdigest()[:20]
+    where = cache_dir() / f"{exported.base}_{exported.precision}_{key}"
+    lib_path = where / f"lib{exported.base}.so"
+    if not lib_path.exists():
+        where.mkdir(parents=True, exist_ok=True)
+        exported.write(where)
+        (where / "shim.c").write_text(shim)
+        tmp = lib_path.with_suffix(f".{os.getpid()}.tmp")
+        cmd = [cc, *all_flags, "-o", str(tmp), str(where / f"{exported.base}.c"), str(where / "shim.c"), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
+            raise InputError(f"the C compiler rejected {exported.base}.c: {first}")
+        os.replace(tmp, lib_path)  # atomic: a concurrent process sees the old or the whole new file
+    return CLibrary(lib_path, exported)
+
+
+def _ptr(a: np.ndarray) -> Any:
+    return a.ctypes.data_as(_DOUBLE)
+
+
+class CController:
+    """An exported C controller with the stepping protocol of :class:`risefly.controllers.Controller`.
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller to export (its gains are baked into the C parameter initializer).
+    dt : float
+        Sample time written into the parameters (``reset(dt)`` may change it).
+    precision : {"double", "float"}
+    flags : tuple of str
+        Extra compiler flags (default ``-O2``).
+    """
+
+    def __init__(
+        self, controller: Controller, dt: float, precision: str = "double", flags: tuple[str, ...] = ("-O2",)
+    ) -> None:
+        self.source = controller
+        self.name = controller.name
+        self.m = controller.m
+        self.reads = controller.reads
+        self.reads_second_derivative = controller.reads_second_derivative
+        self.precision = precision
+        self.exported = generate(controller, dt, precision)
+        self.library = compile_controller(self.exported, flags)
+        lib = self.library
+        self._p = ctypes.create_string_buffer(lib.sizeof_params)
+        self._s = ctypes.create_string_buffer(lib.sizeof_state)
+        lib.lib.shim_default_params(self._p)
+        self._n_state = sum(f.count for f in self.exported.layout.state)
+        self._reads_ref = self.exported.layout.reads_ref
+        self._u = np.zeros(self.m)
+        self._started = False
+
+    def gains(self) -> dict[str, Any]:
+        """The source controller's gains."""
+        return self.source.gains()
+
+    def reset(self, dt: float) -> None:
+        """Start a new run with sample time ``dt`` [s] (``init`` of the C code; raises if it refuses)."""
+        dt = positive_scalar(dt, "dt")
+        self.library.lib.shim_set_dt(self._p, dt)
+        code = self.library.lib.shim_init(self._p, self._s)
+        if code != 0:
+            raise InputError(f"{self.exported.prefix}_init refused parameter field {-code}")
+        self._started = True
+
+    @property
+    def state(self) -> np.ndarray | None:
+        """The C state struct as float64, in the layout of the Python controller's state vector."""
+        if not self._started:
+            return None
+        out = np.zeros(self._n_state)
+        self.library.lib.shim_state(self._s, _ptr(out))
+        return out
+
+    def step(
+        self,
+        t: float,
+        y: np.ndarray,
+        y_m: np.ndarray,
+        *,
+        x_m: np.ndarray | None = None,
+        x_m_dot: np.ndarray | None = None,
+        x_m_ddot: np.ndarray | None = None,
+        x: np.ndarray | None = None,
+        dt: float | None = None,
+    ) -> np.ndarray:
+        """u at ``t`` from ``y`` and ``y_m`` (and the reference signals where the law reads them).
+
+        ``x`` is accepted and ignored (no exported controller reads the plant state); a ``dt``
+        other than the one given to :meth:`reset` is refused (the C code has a fixed sample time).
+        """
+        if not self._started:
+            raise InputError("call reset(dt) before step()")
+        if dt is not None:
+            raise InputError("the exported C controller runs at the fixed dt given to reset()")
+        yv = np.ascontiguousarray(as_vector(y, "y", self.m))
+        ymv = np.ascontiguousarray(as_vector(y_m, "y_m", self.m))
+        ref = None
+        if self._reads_ref:
+            if x_m is None or x_m_dot is None or x_m_ddot is None:
+                raise InputError(f"controller {self.name} needs x_m, x_m_dot and x_m_ddot at every step")
+            ref = np.ascontiguousarray(np.concatenate([np.ravel(x_m), np.ravel(x_m_dot), np.ravel(x_m_ddot)]), float)
+        self.library.lib.shim_step(self._p, self._s, _ptr(yv), _ptr(ymv), None if ref is None else _ptr(ref), _ptr(self._u))
+        return self._u.copy()
+
+    def run(self, y: np.ndarray, y_m: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
+        """Step through recorded inputs (rows of ``y``, ``y_m`` and ``ref``) in one C call; returns u per row."""
+        Y = np.ascontiguousarray(y, dtype=float)
+        YM = np.ascontiguousarray(y_m, dtype=float)
+        if Y.ndim != 2 or Y.shape[1] != self.m or YM.shape != Y.shape:
+            raise InputError(f"y and y_m must be (samples, {self.m}) arrays of the same shape")
+        R = None
+        if self._reads_ref:
+            if ref is None or np.shape(ref)[0] != Y.shape[0]:
+                raise InputError(f"controller {self.name} needs one row of [x_m, x_m', x_m''] per sample")
+            R = np.ascontiguousarray(ref, dtype=float)
+        U = np.zeros_like(Y)
+        if not self._started:
+            raise InputError("call reset(dt) before run()")
+        self.library.lib.shim_run(self._p, self._s, Y.shape[0], _ptr(Y), _ptr(YM), None if R is None else _ptr(R), _ptr(U))
+        return U
+
+    def limit(self, y: np.ndarray, y_m: np.ndarray, u: np.ndarray, u_max: np.ndarray) -> np.ndarray:
+        """The C ``limit``: u clipped to ``u_max`` with the anti-windup of the robust family."""
+        args = [np.ascontiguousarray(as_vector(v, name, self.m)) for v, name in ((y, "y"), (y_m, "y_m"), (u, "u"))]
+        umax = np.ascontiguousarray(np.broadcast_to(np.asarray(u_max, dtype=float), (self.m,)))
+        out = np.zeros(self.m)
+        self.library.lib.shim_limit(self._p, self._s, *(_ptr(a) for a in args), _ptr(umax), _ptr(out))
+        return out
