@@ -144,7 +144,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, _overrides(args))
     if args.out:
         out = _writable(args.out)
-    rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
+    if args.backend == "c":  # the exported C controller in the Python-stepped loop
+        from risefly.export.binding import simulate_c
+
+        rec = simulate_c(sc)
+    else:
+        rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
     metrics = compute_metrics(rec, sc.Q, sc.R) if rec.t.size else None
     payload: dict[str, Any] = {
         "scenario": sc.name,
@@ -464,6 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-gust", action="store_true", help="remove the 1-cos gust of (2.9)")
     sim.add_argument("--out", help="directory for time series (.npz, .csv, .mat), metrics.json and figures")
     sim.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of the table")
+    sim.add_argument("--backend", choices=["numba", "c"], default="numba", help="controller code: kernel or exported C")
     sim.set_defaults(func=cmd_simulate)
     tune = sub.add_parser("tune", help="self-tune K and beta of the robust controller, freeze, re-run")
     tune.add_argument("scenario", nargs="?", default=None, help="shipped scenario name or a TOML file")
@@ -508,6 +514,9 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--out", help="directory for time series, metrics.json and figures")
     fl.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     fl.set_defaults(func=cmd_fly)
+    from risefly.export import cli as export_cli
+
+    export_cli.add_parser(sub)
     return parser
 
 

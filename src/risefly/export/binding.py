@@ -263,3 +263,17 @@ class CController:
         out = np.zeros(self.m)
         self.library.lib.shim_limit(self._p, self._s, *(_ptr(a) for a in args), _ptr(umax), _ptr(out))
         return out
+
+
+def simulate_c(scenario: Any, precision: str = "double") -> Any:
+    """Run a scenario with its controller exported to C, in :func:`risefly.engine.simulate_python`.
+
+    The record's ``meta["backend"]`` says ``"c"`` and which precision.
+    """
+    from risefly.engine import simulate_python
+
+    sc = scenario
+    ctrl = CController(sc.controller, sc.options.dt, precision)
+    rec = simulate_python(sc.plant, ctrl, sc.reference, sc.x0, sc.options)  # type: ignore[arg-type]
+    rec.meta["backend"] = f"c ({precision})"
+    return rec
