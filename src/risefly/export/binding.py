@@ -76,6 +76,8 @@ void shim_state(const {p}_state *s, double *out)
 """
 
 _DOUBLE = ctypes.POINTER(ctypes.c_double)
+_LONG = ctypes.POINTER(ctypes.c_long)
+_LOOP = Path(__file__).with_name("templates") / "closed_loop.c"
 
 
 def compiler() -> str | None:
@@ -108,6 +110,14 @@ class CLibrary:
             ("shim_run", [vp, vp, ctypes.c_long, _DOUBLE, _DOUBLE, _DOUBLE, _DOUBLE], None),
             ("shim_limit", [vp, vp, _DOUBLE, _DOUBLE, _DOUBLE, _DOUBLE, _DOUBLE], None),
             ("shim_state", [vp, _DOUBLE], None),
+            (
+                "rf_closed_loop",
+                [vp, vp, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_long, ctypes.c_double, ctypes.c_double]
+                + [_DOUBLE] * 5
+                + [ctypes.c_int, _LONG, _LONG, _LONG]
+                + [_DOUBLE] * 9,
+                ctypes.c_long,
+            ),
         ):
             fn = getattr(lib, name)
             fn.argtypes, fn.restype = args, res
@@ -131,7 +141,8 @@ def compile_controller(exported: ExportedController, flags: tuple[str, ...] = ("
     nref = 3 * lay.sizes["N"][0] if lay.reads_ref else 1
     shim = _SHIM.format(base=exported.base, p=exported.prefix, up=f"RF_{exported.name.upper()}", nref=nref)
     all_flags = ["-std=c99", "-fPIC", "-shared", *flags]
-    key = hashlib.sha256("\0".join([exported.header, exported.source, shim, cc, *all_flags]).encode()).hexdigest()[:20]
+    parts = [exported.header, exported.source, shim, _LOOP.read_text(), cc, *all_flags]
+    key = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:20]
     where = cache_dir() / f"{exported.base}_{exported.precision}_{key}"
     lib_path = where / f"lib{exported.base}.so"
     if not lib_path.exists():
@@ -139,10 +150,14 @@ def compile_controller(exported: ExportedController, flags: tuple[str, ...] = ("
         exported.write(where)
         (where / "shim.c").write_text(shim)
         tmp = lib_path.with_suffix(f".{os.getpid()}.tmp")
-        cmd = [cc, *all_flags, "-o", str(tmp), str(where / f"{exported.base}.c"), str(where / "shim.c"), "-lm"]
+        shutil.copy(_LOOP, where / "closed_loop.c")
+        generic = ["-DRF_GENERIC", f'-DRF_HEADER="{exported.base}.h"', f"-I{where}"]
+        sources = [str(where / f) for f in (f"{exported.base}.c", "shim.c", "closed_loop.c")]
+        cmd = [cc, *all_flags, *generic, "-o", str(tmp), *sources, "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
-            first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
+            lines = proc.stderr.strip().splitlines() or ["(no message)"]
+            first = next((ln for ln in lines if "error" in ln), lines[0])
             raise InputError(f"the C compiler rejected {exported.base}.c: {first}")
         os.replace(tmp, lib_path)  # atomic: a concurrent process sees the old or the whole new file
     return CLibrary(lib_path, exported)
@@ -204,9 +219,10 @@ class CController:
         """The C state struct as float64, in the layout of the Python controller's state vector."""
         if not self._started:
             return None
-        out = np.zeros(self._n_state)
+        real = 8 if self.precision == "double" else 4
+        out = np.zeros(self.library.sizeof_state // real)
         self.library.lib.shim_state(self._s, _ptr(out))
-        return out
+        return out[: self._n_state]  # float builds append compensation terms
 
     def step(
         self,
@@ -255,6 +271,50 @@ class CController:
             raise InputError("call reset(dt) before run()")
         self.library.lib.shim_run(self._p, self._s, Y.shape[0], _ptr(Y), _ptr(YM), None if R is None else _ptr(R), _ptr(U))
         return U
+
+    def closed_loop(self, plant: Any, reference: Any, x0: object, options: Any) -> Any:
+        """The compiled engine's closed loop with this C controller, entirely in C (verification).
+
+        Only the Table 7.2 kind of set-up: forward Euler, one step per sample, no actuator limits,
+        no additive disturbance (anything else: use :func:`risefly.engine.simulate_python`).
+        Returns a :class:`risefly.record.SimulationRecord` like :func:`risefly.engine.simulate`'s.
+        """
+        from risefly.engine.compiled import build_record, check_loop
+
+        opt = options
+        if opt.integrator != "euler" or opt.substeps != 1 or opt.limits is not None or opt.disturbance is not None:
+            raise InputError("the C closed loop runs Euler, 1 substep, no limits, no disturbance; use simulate_python")
+        x = np.array(check_loop(plant, self, reference, x0), dtype=float)  # type: ignore[arg-type]
+        cp = plant.compiled()
+        n, m = plant.n, plant.m
+        xm = np.array(reference.x_m0, dtype=float)
+        um = np.ascontiguousarray(reference.sample_inputs(opt.input_times()), dtype=float)
+        N = opt.n_steps + 1
+        Y, YM, U = np.zeros((N, m)), np.zeros((N, m)), np.zeros((N, m))
+        mats = [np.ascontiguousarray(a, dtype=float) for a in (cp.A, cp.B, cp.C, reference.A_m, reference.B_m)]
+        ints = [np.ascontiguousarray(a, dtype=f"i{ctypes.sizeof(ctypes.c_long)}") for a in (cp.nl_state, cp.nl_of, cp.nl_function)]
+        floats = [np.ascontiguousarray(a, dtype=float) for a in (cp.nl_coefficient, cp.gust_vector, cp.gust_params)]
+        self.reset(opt.dt)
+        lp = ctypes.POINTER(ctypes.c_long)
+        count = self.library.lib.rf_closed_loop(
+            self._p, self._s, n, m, um.shape[1], opt.n_steps, opt.dt, opt.divergence_bound,
+            *(_ptr(a) for a in mats), len(cp.nl_coefficient), *(a.ctypes.data_as(lp) for a in ints),
+            *(_ptr(a) for a in floats), _ptr(um), _ptr(x), _ptr(xm), _ptr(Y), _ptr(YM), _ptr(U),
+        )  # fmt: skip
+        if count < 0:
+            raise InputError(f"the C closed loop supports at most 64 states, plant {plant.name} has {n}")
+        # the loop keeps only y, y_m and u; x, x_m are not recorded (NaN)
+        series = {
+            "x": np.full((count, n), np.nan),
+            "x_m": np.full((count, n), np.nan),
+            "y": Y[:count],
+            "y_m": YM[:count],
+            "u": U[:count],
+            "u_cmd": U[:count],
+        }
+        status = 0 if count == N else 2
+        meta = {"controller": self.name, "backend": f"c ({self.precision})", "controller_state": self.state}
+        return build_record(plant, opt.dt, np.arange(count) * opt.dt, series, 0.0, meta, status, 0)
 
     def limit(self, y: np.ndarray, y_m: np.ndarray, u: np.ndarray, u_max: np.ndarray) -> np.ndarray:
         """The C ``limit``: u clipped to ``u_max`` with the anti-windup of the robust family."""

@@ -136,7 +136,7 @@ def _costs(lay: Layout) -> dict[str, str]:
     tanh = f" (+ {m} tanh calls in mode 1)" if lay.family else ""
     step = f"at most {total} floating-point operations{extra}{tanh}, no loop longer than {max(s.values())}"
     init = f"{sum(f.count for f in lay.params)} comparisons, then reset"
-    reset = f"{sum(f.count for f in lay.state)} stores"
+    reset = "one store per state member"
     limit = f"at most {16 * m} floating-point operations" if lay.anti_windup else f"{2 * m} comparisons"
     return {"step": step, "init": init, "reset": reset, "limit": limit}
 
@@ -171,6 +171,15 @@ def generate(
     prefix, base, up = f"rf_{name}", f"risefly_{name}", f"RF_{name.upper()}"
     members = [_Member(f, up, precision) for f in params_fields]
     state = [_Member(f, up, precision) for f in lay.state]
+    # float builds carry Kahan compensation terms of the long integrals, after the mirrored fields
+    comp_fields: list[CField] = []
+    if precision == "float":
+        sizes = {f.name: f for f in lay.state}
+        for fname in ("int_e", "Pi", "Iu", "Iy", "Is", "Xi", "G"):
+            if fname in sizes:
+                f = sizes[fname]
+                comp_fields.append(CField(f"c_{fname}", np.zeros(f.count), f"compensation of {fname}", f.size))
+    compensation = [_Member(f, up, precision) for f in comp_fields]
     index = {f.name: i + 1 for i, f in enumerate(params_fields)}
     checks = []
     for fname, cond in lay.checks:
@@ -199,13 +208,15 @@ def generate(
         "defines": [(k, v, c) for k, (v, c) in lay.sizes.items()],
         "params": members,
         "state": state,
+        "compensation": compensation,
+        "kahan": precision == "float",
         "checks": checks,
         "any_loop_check": any(c[1] is not None for c in checks),
         "dt_index": index["dt"],
         "taylor": [repr(c) for c in TANH_TAYLOR],
         "powers": [(repr(b), repr(f)) for b, f in TANH_POWERS],
         "cost": _costs(lay),
-        "state_bytes": _struct_bytes(lay.state, real_size),
+        "state_bytes": _struct_bytes(lay.state + comp_fields, real_size),
         "params_bytes": _struct_bytes(params_fields, real_size),
     }
     env = jinja2.Environment(
