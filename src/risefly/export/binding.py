@@ -236,7 +236,7 @@ class CController:
         x: np.ndarray | None = None,
         dt: float | None = None,
     ) -> np.ndarray:
-        """u at ``t`` from ``y`` and ``y_m`` (and the reference signals where the law reads them).
+        """U at ``t`` from ``y`` and ``y_m`` (and the reference signals where the law reads them).
 
         ``x`` is accepted and ignored (no exported controller reads the plant state); a ``dt``
         other than the one given to :meth:`reset` is refused (the C code has a fixed sample time).
@@ -252,7 +252,9 @@ class CController:
             if x_m is None or x_m_dot is None or x_m_ddot is None:
                 raise InputError(f"controller {self.name} needs x_m, x_m_dot and x_m_ddot at every step")
             ref = np.ascontiguousarray(np.concatenate([np.ravel(x_m), np.ravel(x_m_dot), np.ravel(x_m_ddot)]), float)
-        self.library.lib.shim_step(self._p, self._s, _ptr(yv), _ptr(ymv), None if ref is None else _ptr(ref), _ptr(self._u))
+        self.library.lib.shim_step(
+            self._p, self._s, _ptr(yv), _ptr(ymv), None if ref is None else _ptr(ref), _ptr(self._u)
+        )
         return self._u.copy()
 
     def run(self, y: np.ndarray, y_m: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
@@ -269,7 +271,9 @@ class CController:
         U = np.zeros_like(Y)
         if not self._started:
             raise InputError("call reset(dt) before run()")
-        self.library.lib.shim_run(self._p, self._s, Y.shape[0], _ptr(Y), _ptr(YM), None if R is None else _ptr(R), _ptr(U))
+        self.library.lib.shim_run(
+            self._p, self._s, Y.shape[0], _ptr(Y), _ptr(YM), None if R is None else _ptr(R), _ptr(U)
+        )
         return U
 
     def closed_loop(self, plant: Any, reference: Any, x0: object, options: Any) -> Any:
@@ -292,7 +296,10 @@ class CController:
         N = opt.n_steps + 1
         Y, YM, U = np.zeros((N, m)), np.zeros((N, m)), np.zeros((N, m))
         mats = [np.ascontiguousarray(a, dtype=float) for a in (cp.A, cp.B, cp.C, reference.A_m, reference.B_m)]
-        ints = [np.ascontiguousarray(a, dtype=f"i{ctypes.sizeof(ctypes.c_long)}") for a in (cp.nl_state, cp.nl_of, cp.nl_function)]
+        ints = [
+            np.ascontiguousarray(a, dtype=f"i{ctypes.sizeof(ctypes.c_long)}")
+            for a in (cp.nl_state, cp.nl_of, cp.nl_function)
+        ]
         floats = [np.ascontiguousarray(a, dtype=float) for a in (cp.nl_coefficient, cp.gust_vector, cp.gust_params)]
         self.reset(opt.dt)
         lp = ctypes.POINTER(ctypes.c_long)

@@ -105,9 +105,7 @@ def _check_exportable(sc: Scenario) -> None:
             "express f with NonlinearTerm pieces"
         )
     if sc.controller.name not in LAYOUTS:
-        raise InputError(
-            f"controller {sc.controller.name!r} cannot be exported to C; exportable: {', '.join(LAYOUTS)}"
-        )
+        raise InputError(f"controller {sc.controller.name!r} cannot be exported to C; exportable: {', '.join(LAYOUTS)}")
 
 
 def export_scenario(

@@ -163,7 +163,9 @@ def _adaptive(c: RobustAdaptiveController) -> Layout:
     params = [
         *_family_params(c),
         _vec("C", c.C, "the known output matrix C, row-major", "M * N"),
-        _vec("pair_k", [k for _, k in c.pairs], "state index k of each structural (C A) pair of (5.19)", "NPAIRS", True),
+        _vec(
+            "pair_k", [k for _, k in c.pairs], "state index k of each structural (C A) pair of (5.19)", "NPAIRS", True
+        ),
         _vec("rows", rows, "row of Y holding each regressor block (5.16)", "NB", True),
         _vec("Gamma", c.Gamma, "diagonal of the adaptation gain Gamma (5.8)", "P"),
         _vec("bound", c.bound, "projection box |psi_hat_i| <= bound_i", "P"),
@@ -324,9 +326,7 @@ def layout_of(controller: Controller) -> Layout:
     entry = LAYOUTS.get(controller.name)
     if entry is None or type(controller) is not entry[0]:
         known = ", ".join(LAYOUTS)
-        raise InputError(
-            f"controller {controller.name!r} cannot be exported to C; exportable controllers: {known}"
-        )
+        raise InputError(f"controller {controller.name!r} cannot be exported to C; exportable controllers: {known}")
     lay = entry[1](controller)
     expected = controller.initial_state().size
     got = sum(f.count for f in lay.state)

@@ -54,7 +54,7 @@ def replay_of(record: SimulationRecord, reference: ReferenceModel, options: SimO
 
 
 def kernel_commands(controller: Controller, replay: Replay) -> tuple[np.ndarray, np.ndarray]:
-    """u per sample from the numba kernel on ``replay``'s inputs, and its final state vector."""
+    """U per sample from the numba kernel on ``replay``'s inputs, and its final state vector."""
     tag, params, state = kind_tag(controller.kind), controller.params(), controller.initial_state()
     U = np.zeros_like(replay.y)
     u = np.zeros(controller.m)
@@ -69,7 +69,7 @@ def kernel_commands(controller: Controller, replay: Replay) -> tuple[np.ndarray,
 
 
 def relative_difference(u: np.ndarray, reference: np.ndarray) -> float:
-    """max over channels of max_k |u - reference| / max_k |reference| (per channel)."""
+    """Max over channels of max_k |u - reference| / max_k |reference| (per channel)."""
     scale = np.abs(reference).max(axis=0)
     scale[scale == 0] = 1.0
     return float((np.abs(u - reference).max(axis=0) / scale).max())
