@@ -56,7 +56,7 @@ void shim_run(const {p}_params *p, {p}_state *s, long n, const double *Y, const 
 {{
     long k;
     for (k = 0; k < n; ++k)
-        shim_step(p, s, Y + k * {up}_M, YM + k * {up}_M, REF ? REF + k * {nref} : NULL, U + k * {up}_M);
+        {run_one}(p, s, Y + k * {up}_M, YM + k * {up}_M, REF ? REF + k * {nref} : NULL, U + k * {up}_M);
 }}
 void shim_limit(const {p}_params *p, {p}_state *s, const double *y, const double *ym, const double *u,
     const double *umax, double *uapp)
@@ -139,7 +139,10 @@ def compile_controller(exported: ExportedController, flags: tuple[str, ...] = ("
         raise InputError("no C compiler found: install one (e.g. apt-get install gcc) or set CC")
     lay = exported.layout
     nref = 3 * lay.sizes["N"][0] if lay.reads_ref else 1
-    shim = _SHIM.format(base=exported.base, p=exported.prefix, up=f"RF_{exported.name.upper()}", nref=nref)
+    # in double the recorded rows are the controller's own arrays: run() calls step with no copies
+    run_one = f"{exported.prefix}_step" if exported.precision == "double" else "shim_step"
+    up = f"RF_{exported.name.upper()}"
+    shim = _SHIM.format(base=exported.base, p=exported.prefix, up=up, nref=nref, run_one=run_one)
     all_flags = ["-std=c99", "-fPIC", "-shared", *flags]
     parts = [exported.header, exported.source, shim, _LOOP.read_text(), cc, *all_flags]
     key = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:20]
