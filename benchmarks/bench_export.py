@@ -65,10 +65,14 @@ def main() -> None:
         rep = replay_of(rec, sc.reference, sc.options)
         reads = bool(ctl.reads & {"x_m"})
         n = rep.y.shape[0]
-        args_k = (kind_tag(ctl.kind), ctl.params(), ctl.initial_state(), rep.dt, rep.y, rep.y_m, rep.ref, reads)
+        tag, params = kind_tag(ctl.kind), ctl.params()
         U = np.zeros_like(rep.y)
-        replay(*args_k, U)  # compile / load the cache
-        t_kernel = best_of(lambda a=args_k, U=U: replay(*a, U), args.repeat)
+
+        def kernel(ctl=ctl, tag=tag, params=params, rep=rep, reads=reads, U=U) -> None:
+            replay(tag, params, ctl.initial_state(), rep.dt, rep.y, rep.y_m, rep.ref, reads, U)  # a fresh state
+
+        kernel()  # compile / load the cache
+        t_kernel = best_of(kernel, args.repeat)
         times = {}
         for precision in ("double", "float"):
             c = CController(ctl, rep.dt, precision)

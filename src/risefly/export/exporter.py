@@ -76,7 +76,7 @@ def generate_refmodel(sc: Scenario, precision: str = "double") -> tuple[str, str
         "fields": fields,
         "state_bytes": rs * (1 + 2 * n + nu),
         "params_bytes": rs * (m * n + 2 * n * n + 2 * n * nu + n + 1),
-        "cost": 2 * m * n + 2 * (2 * n * n + 2 * n * nu) + 3 * n * nu + 2 * n,
+        "cost": 2 * m * n + n * (6 * n + 8 * nu + 2),  # y_m; x_m'; x_m''; the ZOH step
     }
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(Path(__file__).with_name("templates"))),

@@ -110,34 +110,42 @@ def _struct_bytes(fields: list[CField], real_size: int) -> int:
     return -(-off // align) * align
 
 
-def _costs(lay: Layout) -> dict[str, str]:
-    """Operation counts per call (floating-point add/sub/mul/div/compare; upper bounds)."""
+def _costs(lay: Layout, precision: str) -> dict[str, str]:
+    """Upper bounds of the operations per call, counted from the templates.
+
+    Floating-point adds, subtracts, multiplies, divides, negations, compares and int-to-real
+    conversions each count one; float builds add 4 per compensated (Kahan) integral update.
+    """
     s = {k: v for k, (v, _) in lay.sizes.items()}
     m = s["M"]
-    core = 16 * m  # e = y - y_m, (3.16), two Euler sums, Sgn
+    kahan = 4 if precision == "float" else 0
+    core = 21 * m + 2 * m * kahan  # e = y - y_m, (3.16), Sgn, two Euler sums
     learn = 0
-    if lay.learning:
-        learn = 2 * m + s["NB"] * (5 + 9 * s["Q"]) + 0  # plus 2 M + Q copies
+    if lay.learning:  # per block 5 + 10 per feature, 2 M for u -= D Xi; compensated G and Xi
+        learn = 2 * m + s["NB"] * (5 + 10 * s["Q"]) + (s["P"] + m) * kahan
     extra = ""
     if lay.kind == "robust":
         total = core
     elif lay.kind == "robust_optimal":
         total = core + 2 * m * m + 2 * m
     elif lay.kind == "robust_adaptive":
-        total = core + 2 * m * s["N"] + learn
+        total = core + 2 * m * s["N"] + m + learn
     elif lay.kind == "nn_robust":
-        total = core + learn + 56 * s["Q"]
+        total = core + learn + 70 * s["Q"]
         extra = f", {s['Q']} floor and {s['Q']} divisions (own tanh)"
     elif lay.kind == "mackunis2009":
-        total = 2 * m + learn + m * m * 7 + 2 * m + 9 * m
+        total = 16 * m + 7 * m * m + 3 * m * kahan + learn
     else:  # pid
-        total = 2 + 23 * m
-        extra = ", M + 1 divisions"
+        total = 2 + 26 * m
+        extra = f", {m + 1} divisions"
     tanh = f" (+ {m} tanh calls in mode 1)" if lay.family else ""
     step = f"at most {total} floating-point operations{extra}{tanh}, no loop longer than {max(s.values())}"
-    init = f"{sum(f.count for f in lay.params)} comparisons, then reset"
+    init = f"at most {sum(f.count for f in lay.params) + 1} comparisons, then reset"
     reset = "one store per state member"
-    limit = f"at most {16 * m} floating-point operations" if lay.anti_windup else f"{2 * m} comparisons"
+    if lay.anti_windup:
+        limit = f"at most {(25 + 2 * kahan) * m} floating-point operations (+ {m} tanh calls in mode 1)"
+    else:
+        limit = f"{3 * m} floating-point operations"
     return {"step": step, "init": init, "reset": reset, "limit": limit}
 
 
@@ -215,7 +223,7 @@ def generate(
         "dt_index": index["dt"],
         "taylor": [repr(c) for c in TANH_TAYLOR],
         "powers": [(repr(b), repr(f)) for b, f in TANH_POWERS],
-        "cost": _costs(lay),
+        "cost": _costs(lay, precision),
         "state_bytes": _struct_bytes(lay.state + comp_fields, real_size),
         "params_bytes": _struct_bytes(params_fields, real_size),
     }
