@@ -129,7 +129,7 @@ def test_float_keeps_table_7_2_metrics_within_one_percent(table72, name):
         # the C closed loop is the engine's loop: in double the metrics agree to rounding
         assert abs(d - a) <= 1e-9 * abs(a), (key, row, a, d)
         dev = abs(f - a) / abs(a)
-        if name == "robust_adaptive" and key == "ss":
+        if name == "robust_adaptive" and key == "ss" and row in ("pitch", "roll"):
             # documented exception (README): this cell moves with any 1e-7 perturbation
             assert dev <= 2.0, (key, row, a, f)
         else:
