@@ -322,3 +322,17 @@ def test_simulate_backend_c_matches_numba(capsys):
     for key in ("rms_error", "rms_input"):
         for sig, v in a["metrics"][key].items():
             assert abs(b["metrics"][key][sig] - v) <= 1e-9 * abs(v), (key, sig)
+
+
+@pytest.mark.slow
+def test_fly_backend_c_matches_the_kernel_in_jsbsim():
+    """risefly fly --backend c: the exported reference model, controller and limits fly the c172p."""
+    from risefly.fdm import fly
+
+    gains = {"name": "robust", "K": 1.0, "beta": 1.0, "Lambda": 2.0, "sign_function": "tanh", "tanh_gain": 5.0}
+    a = fly("c172p", "robust", horizon=2.0, gains=gains)
+    b = fly("c172p", "robust", horizon=2.0, gains=gains, backend="c")
+    assert a.record.ok and b.record.ok and b.record.t.size == a.record.t.size == 201
+    assert relative_difference(b.record.u_cmd, a.record.u_cmd) <= DOUBLE_BOUND
+    assert relative_difference(b.record.y_m, a.record.y_m) <= DOUBLE_BOUND
+    assert np.abs(a.record.u_cmd).max() > 0

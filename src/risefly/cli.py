@@ -373,6 +373,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
             dist,
             outputs=_names(args.outputs),
             inputs=_names(args.inputs),
+            backend=args.backend,
         )
         failure = ""
     except DivergedError as exc:
@@ -513,6 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fl.add_argument("--out", help="directory for time series, metrics.json and figures")
     fl.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    fl.add_argument("--backend", choices=["numba", "c"], default="numba", help="controller code: kernel or exported C")
     fl.set_defaults(func=cmd_fly)
     from risefly.export import cli as export_cli
 

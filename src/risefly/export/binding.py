@@ -347,3 +347,118 @@ def simulate_c(scenario: Any, precision: str = "double") -> Any:
     rec = simulate_python(sc.plant, ctrl, sc.reference, sc.x0, sc.options)  # type: ignore[arg-type]
     rec.meta["backend"] = f"c ({precision})"
     return rec
+
+
+_SAMPLE = """\
+#include <stddef.h>
+#include "risefly_refmodel.h"
+#include "{base}.h"
+typedef {p}_real real;
+/* one flight sample as risefly.fdm.sample.flight_sample does it, with the exported C */
+void rf_flight_sample(const {p}_params *p, {p}_state *s, const rf_refmodel_params *rp, rf_refmodel_state *rs,
+    const double *y, const double *um, const double *umax, double *ym, double *ucmd, double *uapp, double *xm)
+{{
+    real yy[{up}_M], uu[RF_REFMODEL_NU], lim[{up}_M], yym[{up}_M], ref[3 * RF_REFMODEL_N], uc[{up}_M], ua[{up}_M];
+    int i;
+    for (i = 0; i < {up}_M; ++i) {{ yy[i] = (real)y[i]; lim[i] = (real)umax[i]; }}
+    for (i = 0; i < RF_REFMODEL_NU; ++i) uu[i] = (real)um[i];
+    rf_refmodel_step(rp, rs, uu, yym, {ref});
+    {p}_step(p, s, yy, yym, {ref}, uc);
+    {p}_limit(p, s, yy, yym, uc, lim, ua);
+    for (i = 0; i < {up}_M; ++i) {{ ym[i] = (double)yym[i]; ucmd[i] = (double)uc[i]; uapp[i] = (double)ua[i]; }}
+    for (i = 0; i < RF_REFMODEL_N; ++i) xm[i] = (double)rs->x_m[i];
+}}
+int rf_flight_init(const rf_refmodel_params *rp, rf_refmodel_state *rs, const {p}_params *p, {p}_state *s)
+{{
+    rf_refmodel_reset(rp, rs);
+    return {p}_init(p, s);
+}}
+size_t rf_flight_sizes(int which)
+{{
+    return which == 0 ? sizeof({p}_params) : which == 1 ? sizeof({p}_state) : which == 2 ? sizeof(rf_refmodel_params)
+        : sizeof(rf_refmodel_state);
+}}
+void rf_flight_defaults({p}_params *p, rf_refmodel_params *rp)
+{{
+    const {p}_params v = {up}_PARAMS_INIT;
+    const rf_refmodel_params w = RF_REFMODEL_PARAMS_INIT;
+    *p = v;
+    *rp = w;
+}}
+"""
+
+
+class CFlightSample:
+    """The exported C doing one flight sample: reference model (3.1) ZOH step, controller, limits.
+
+    The C counterpart of :func:`risefly.fdm.sample.flight_sample` (what ``risefly fly --backend c``
+    runs): ``risefly_refmodel.c`` forms y_m and the reference signals and advances x_m exactly,
+    the controller steps, and its ``limit`` clips to the actuator range with the thesis family's
+    anti-windup.
+
+    Parameters
+    ----------
+    controller : Controller
+    reference : ReferenceModel
+    C : ndarray (m, n)
+        Output matrix (y_m = C x_m).
+    dt : float
+    precision : {"double", "float"}
+    """
+
+    def __init__(self, controller: Controller, reference: Any, C: np.ndarray, dt: float, precision: str = "double"):
+        from risefly.export.exporter import refmodel_sources
+
+        cc = compiler()
+        if cc is None:
+            raise InputError("no C compiler found: install one (e.g. apt-get install gcc) or set CC")
+        ex = generate(controller, dt, precision)
+        rh, rc = refmodel_sources(reference, np.asarray(C, dtype=float), dt, "flight", precision)
+        reads_ref = ex.layout.reads_ref
+        glue = _SAMPLE.format(base=ex.base, p=ex.prefix, up=f"RF_{ex.name.upper()}", ref="ref" if reads_ref else "NULL")
+        flags = ["-std=c99", "-fPIC", "-shared", "-O2"]
+        key = hashlib.sha256("\0".join([ex.header, ex.source, rh, rc, glue, cc, *flags]).encode()).hexdigest()[:20]
+        where = cache_dir() / f"flight_{ex.base}_{precision}_{key}"
+        lib_path = where / "libflight.so"
+        if not lib_path.exists():
+            where.mkdir(parents=True, exist_ok=True)
+            ex.write(where)
+            for fname, text in (("risefly_refmodel.h", rh), ("risefly_refmodel.c", rc), ("glue.c", glue)):
+                (where / fname).write_text(text)
+            tmp = lib_path.with_suffix(f".{os.getpid()}.tmp")
+            sources = [str(where / f) for f in (f"{ex.base}.c", "risefly_refmodel.c", "glue.c")]
+            proc = subprocess.run(
+                [cc, *flags, f"-I{where}", "-o", str(tmp), *sources, "-lm"], capture_output=True, text=True
+            )
+            if proc.returncode != 0:
+                lines = proc.stderr.strip().splitlines() or ["(no message)"]
+                first = next((ln for ln in lines if "error" in ln), lines[0])
+                raise InputError(f"the C compiler rejected the flight sample: {first}")
+            os.replace(tmp, lib_path)
+        lib = ctypes.CDLL(str(lib_path))
+        vp = ctypes.c_void_p
+        lib.rf_flight_sample.argtypes = [vp, vp, vp, vp] + [_DOUBLE] * 7
+        lib.rf_flight_sample.restype = None
+        lib.rf_flight_init.argtypes = [vp, vp, vp, vp]
+        lib.rf_flight_init.restype = ctypes.c_int
+        lib.rf_flight_sizes.argtypes = [ctypes.c_int]
+        lib.rf_flight_sizes.restype = ctypes.c_size_t
+        lib.rf_flight_defaults.argtypes = [vp, vp]
+        lib.rf_flight_defaults.restype = None
+        self.lib, self.exported, self.m, self.n = lib, ex, controller.m, reference.A_m.shape[0]
+        self._p, self._s, self._rp, self._rs = (
+            ctypes.create_string_buffer(int(lib.rf_flight_sizes(i))) for i in range(4)
+        )
+        lib.rf_flight_defaults(self._p, self._rp)
+        if lib.rf_flight_init(self._rp, self._rs, self._p, self._s) != 0:
+            raise InputError(f"{ex.prefix}_init refused the exported parameters")
+
+    def sample(
+        self, y: np.ndarray, u_m: np.ndarray, limits: np.ndarray, x_m: np.ndarray, y_m: np.ndarray,
+        u: np.ndarray, u_app: np.ndarray,
+    ) -> None:  # fmt: skip
+        """One sample: fills ``y_m``, ``u`` (command), ``u_app`` (applied) and ``x_m`` (advanced to t + dt)."""
+        arrs = [np.ascontiguousarray(a, dtype=float) for a in (y, u_m, limits)]
+        self.lib.rf_flight_sample(
+            self._p, self._s, self._rp, self._rs, *(_ptr(a) for a in arrs), _ptr(y_m), _ptr(u), _ptr(u_app), _ptr(x_m)
+        )

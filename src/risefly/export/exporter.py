@@ -22,9 +22,10 @@ from scipy.linalg import expm
 from risefly.errors import InputError
 from risefly.export.generator import PRECISIONS, ExportedController, _literal, generate
 from risefly.export.layout import LAYOUTS
+from risefly.reference import ReferenceModel
 from risefly.scenario import Scenario, load_scenario
 
-__all__ = ["ExportResult", "export_scenario", "generate_refmodel"]
+__all__ = ["ExportResult", "export_scenario", "generate_refmodel", "refmodel_sources"]
 
 
 @dataclass
@@ -48,7 +49,13 @@ def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
 
 def generate_refmodel(sc: Scenario, precision: str = "double") -> tuple[str, str]:
     """Header and source of the scenario's reference model (3.1) with its exact ZOH step."""
-    ref, C, dt = sc.reference, sc.plant.C, sc.options.dt
+    return refmodel_sources(sc.reference, sc.plant.C, sc.options.dt, sc.name, precision)
+
+
+def refmodel_sources(
+    ref: ReferenceModel, C: np.ndarray, dt: float, name: str = "scenario", precision: str = "double"
+) -> tuple[str, str]:
+    """Header and source of the reference model ``ref`` (3.1) with output matrix C, ZOH at ``dt``."""
     Ad, Bd = _zoh(ref.A_m, ref.B_m, dt)
     n, nu, m = ref.A_m.shape[0], ref.B_m.shape[1], C.shape[0]
 
@@ -67,7 +74,7 @@ def generate_refmodel(sc: Scenario, precision: str = "double") -> tuple[str, str
     ]
     rs = 8 if precision == "double" else 4
     ctx = {
-        "scenario": sc.name,
+        "scenario": name,
         "precision": precision,
         "dt_text": f"{dt:g}",
         "m": m,

@@ -151,6 +151,7 @@ def fly(
     gains: dict[str, Any] | None = None,
     outputs: tuple[str, ...] = DEFAULT_OUTPUTS,
     inputs: tuple[str, ...] = DEFAULT_INPUTS,
+    backend: str = "numba",
 ) -> Flight:
     """Trim ``aircraft``, design ``controller`` for it and fly the manoeuvre in JSBSim.
 
@@ -173,6 +174,8 @@ def fly(
         Controller spec to use instead of :func:`design_gains` (e.g. gains from an earlier flight).
     outputs, inputs : tuple of str
         Tracked outputs and commanded inputs (as many of each; see :class:`JSBSimPlant`).
+    backend : {"numba", "c"}
+        ``"c"``: each sample runs the exported C (:class:`risefly.export.binding.CFlightSample`).
 
     Returns
     -------
@@ -197,10 +200,10 @@ def fly(
     from risefly.sdu import sdu_decomposition
 
     D = np.asarray(sdu_decomposition(linear.omega).D, dtype=float).tolist()
-    return _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon)
+    return _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend)
 
 
-def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:
+def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="numba") -> Flight:
     from risefly.controllers.robust import RobustController
     from risefly.fdm.sample import flight_sample
 
@@ -222,6 +225,11 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:
     reads_ref = bool(ctrl.reads & {"x_m", "x"})
     ref = np.zeros(3 * n) if reads_ref else np.empty(0)
     anti_windup = isinstance(ctrl, RobustController)  # the thesis family shares the robust layout
+    c_sample = None
+    if backend == "c":  # the exported C: reference model, controller, limits and anti-windup
+        from risefly.export.binding import CFlightSample
+
+        c_sample = CFlightSample(ctrl, reference, linear.C, dt)
     props = state_properties()
     x_trim = np.array([jsb.fdm[p] * s for p, s in props])
     xv = np.zeros(n)
@@ -242,10 +250,13 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:
         xv -= x_trim  # the state deviation: read by the LQR oracle only, recorded for all
         rows["x_m"][k] = xm
         c0 = time.perf_counter()
-        flight_sample(
-            tag, params, state, t, dt, y, xm, um[k], um[k - 1] if k else um[0], Am, Bm, C, Ad, Bd,
-            ref, xv if reads_ref else ref, limits, anti_windup, u, u_app, ym, e, scratch,
-        )  # fmt: skip
+        if c_sample is not None:
+            c_sample.sample(y, um[k], limits, xm, ym, u, u_app)
+        else:
+            flight_sample(
+                tag, params, state, t, dt, y, xm, um[k], um[k - 1] if k else um[0], Am, Bm, C, Ad, Bd,
+                ref, xv if reads_ref else ref, limits, anti_windup, u, u_app, ym, e, scratch,
+            )  # fmt: skip
         ctrl_s += time.perf_counter() - c0
         rows["y"][k], rows["y_m"][k], rows["u"][k], rows["u_cmd"][k], rows["x"][k] = y, ym, u_app, u, xv
         for key, val in jsb.observe().items():
