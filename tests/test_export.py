@@ -336,3 +336,19 @@ def test_fly_backend_c_matches_the_kernel_in_jsbsim():
     assert relative_difference(b.record.u_cmd, a.record.u_cmd) <= DOUBLE_BOUND
     assert relative_difference(b.record.y_m, a.record.y_m) <= DOUBLE_BOUND
     assert np.abs(a.record.u_cmd).max() > 0
+
+
+def test_write_failure_is_one_line_error(tmp_path, capsys):
+    (tmp_path / "risefly_refmodel.h").mkdir()  # the file cannot be written: a directory is in the way
+    assert main(["export", "osprey", "--out", str(tmp_path), "--no-verify"]) == 2
+    err = capsys.readouterr().err
+    assert f"cannot write into {tmp_path}" in err and err.count("\n") == 1
+
+
+def test_unwritable_compile_cache_is_one_line_error(tmp_path, monkeypatch):
+    blocker = tmp_path / "cache"
+    blocker.write_text("a file where the cache directory should be")
+    monkeypatch.setenv("RISEFLY_C_CACHE", str(blocker))
+    sc = load_scenario("osprey")
+    with pytest.raises(InputError, match="cannot write the C cache .*RISEFLY_C_CACHE"):
+        CController(sc.controller, sc.options.dt)

@@ -149,8 +149,11 @@ def compile_controller(exported: ExportedController, flags: tuple[str, ...] = ("
     where = cache_dir() / f"{exported.base}_{exported.precision}_{key}"
     lib_path = where / f"lib{exported.base}.so"
     if not lib_path.exists():
-        where.mkdir(parents=True, exist_ok=True)
-        exported.write(where)
+        try:
+            where.mkdir(parents=True, exist_ok=True)
+            exported.write(where)
+        except OSError as exc:
+            raise InputError(f"cannot write the C cache {where}: {exc.strerror}; set RISEFLY_C_CACHE") from None
         (where / "shim.c").write_text(shim)
         tmp = lib_path.with_suffix(f".{os.getpid()}.tmp")
         shutil.copy(_LOOP, where / "closed_loop.c")

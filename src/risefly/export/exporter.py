@@ -159,6 +159,13 @@ def export_scenario(
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot create output directory {directory}: {exc.strerror}") from None
+    try:
+        return _write(scenarios, directory, precision, verify, vectors)
+    except OSError as exc:  # e.g. a full disk: say where, keep what was written
+        raise InputError(f"cannot write into {directory}: {exc.strerror}") from None
+
+
+def _write(scenarios: list[Scenario], directory: Path, precision: str, verify: bool, vectors: bool) -> ExportResult:
     result = ExportResult(directory)
     first = scenarios[0]
     head, src = generate_refmodel(first, precision)
