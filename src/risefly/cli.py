@@ -4,6 +4,7 @@
 ``risefly tune [SCENARIO]`` self-tunes the robust gains, freezes them and re-runs;
 ``risefly reproduce`` runs every study of the thesis and writes the side-by-side report;
 ``risefly linearize`` / ``risefly fly`` trim, linearise and fly a JSBSim aircraft.
+``risefly export`` writes a scenario's controllers as dependency-free C99 (:mod:`risefly.export`).
 Exit codes: 0 success, 2 bad input (one line on stderr), 1 failure at run time (e.g. divergence).
 """
 
