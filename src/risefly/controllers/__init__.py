@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from risefly.controllers import registry
 from risefly.controllers.adaptive import RobustAdaptiveController
 from risefly.controllers.base import Controller
 from risefly.controllers.lqr import LQRController
@@ -12,20 +13,8 @@ from risefly.controllers.pid import PIDController
 from risefly.controllers.robust import RobustController
 from risefly.controllers.selftuning import SelfTuningRobustController
 
-#: Controllers by CLI name.
-CONTROLLERS: dict[str, type[Controller]] = {
-    c.name: c
-    for c in (
-        RobustController,
-        RobustOptimalController,
-        RobustAdaptiveController,
-        NeuralRobustController,
-        MacKunis2009Controller,
-        PIDController,
-        LQRController,
-        SelfTuningRobustController,
-    )
-}
+#: Controllers by CLI name (the registry, filled as each class is defined; ordered by kind).
+CONTROLLERS: dict[str, type[Controller]] = registry.CONTROLLERS
 
 __all__ = [
     "LQRController",

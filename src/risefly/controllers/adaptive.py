@@ -41,14 +41,34 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
-from risefly.controllers.learning import estimate_from_state, learning_feedforward, learning_state_size
-from risefly.controllers.robust import FAST, RobustController, robust_step
+from risefly.controllers.layout import Field
+from risefly.controllers.learning import (
+    learning_feedforward,
+    learning_param_fields,
+    learning_state_fields,
+    projected_estimate,
+)
+from risefly.controllers.robust import PARAMS as ROBUST_PARAMS
+from risefly.controllers.robust import STATE as ROBUST_STATE
+from risefly.controllers.robust import RobustController, robust_step
 from risefly.errors import InputError
+from risefly.jit import kernel
 from risefly.models.plant import Plant
 from risefly.sdu import sdu_decomposition
 from risefly.validation import as_matrix, positive_vector
+
+Q = "m+npairs"  # length of Sigma (5.19)
+PARAMS = ROBUST_PARAMS.extend(
+    "adaptive_params",
+    Field("C", "m*n", "the known output matrix, row-major"),
+    Field("npairs", dim=True, doc="number of structural (C A) pairs (output, state)"),
+    Field("pair_k", "npairs", "state index k of each pair: Sigma holds x_m'_k"),
+    *learning_param_fields(Q),
+)
+STATE = ROBUST_STATE.extend("adaptive_state", *learning_state_fields(Q), Field("sigma", Q, "Sigma of (5.19), scratch"))
+adaptive_param_views = PARAMS.views_function()
+adaptive_state_views = STATE.views_function()
 
 
 def regressor_paths(m: int) -> list[tuple[int, ...]]:
@@ -99,30 +119,23 @@ def true_parameters(plant: Plant, pairs: list[tuple[int, int]] | None = None) ->
     return np.concatenate(blocks)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+@kernel
 def adaptive_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [robust (2 + 4m), C (m n), npairs, pair_k (npairs), learning block]
-    # state:  [robust (1 + 3m), learning block, Sigma scratch (q)]
     m = e.shape[0]
     n = ref.shape[0] // 3
-    first = state[0] == 0.0
+    P = adaptive_param_views(params, m, n)
+    S = adaptive_state_views(state, m, P.nb, P.npairs)
+    first = S.started[0] == 0.0
     robust_step(params, state, t, dt, e, y, ym, ref, x, u)
-    oc = 2 + 4 * m
-    npairs = int(params[oc + m * n])
-    q = m + npairs
-    po = oc + m * n + 1 + npairs
-    so = 1 + 3 * m
-    nb = int(params[po])
-    fo = so + learning_state_size(m, nb, q)
     for j in range(m):
         acc = 0.0
         for k in range(n):
-            acc += params[oc + j * n + k] * ref[2 * n + k]
-        state[fo + j] = -acc
-    for t_ in range(npairs):
-        state[fo + m + t_] = ref[n + int(params[oc + m * n + 1 + t_])]
+            acc += P.C[j * n + k] * ref[2 * n + k]
+        S.sigma[j] = -acc
+    for t_ in range(P.npairs):
+        S.sigma[m + t_] = ref[n + int(P.pair_k[t_])]
     learning_feedforward(
-        params, po, state, so, first, dt, e, params[2 : 2 + m], params[2 + 2 * m : 2 + 3 * m], state[fo : fo + q], q, u
+        P.rows, P.Gamma, P.bound, S.G, S.Xi, S.f_prev, S.e_prev, first, dt, e, P.D, P.Lambda, S.sigma, u
     )
 
 
@@ -145,6 +158,9 @@ class RobustAdaptiveController(RobustController):
 
     name = "robust_adaptive"
     kind = 3
+    kernel = adaptive_step
+    param_layout = PARAMS
+    state_layout = STATE
     reads = frozenset({"y", "y_m", "x_m"})
     reads_second_derivative = True
 
@@ -181,23 +197,20 @@ class RobustAdaptiveController(RobustController):
         spec.setdefault("pairs", plant.output_state_pairs())
         return super().from_spec(spec, plant)  # type: ignore[return-value]
 
-    def params(self) -> np.ndarray:  # noqa: D102
-        rows = [path[0] for path in self.paths]
-        return np.concatenate(
-            (
-                super().params(),
-                self.C.ravel(),
-                [len(self.pairs)],
-                [k for _, k in self.pairs],
-                [len(self.paths)],
-                rows,
-                self.Gamma,
-                self.bound,
-            )
-        )
+    def dims(self) -> dict[str, int]:  # noqa: D102
+        return {"m": self.m, "n": self.C.shape[1], "npairs": len(self.pairs), "nb": len(self.paths)}
 
-    def initial_state(self) -> np.ndarray:  # noqa: D102
-        return np.zeros(1 + 3 * self.m + learning_state_size(self.m, len(self.paths), self.q) + self.q)
+    def param_values(self) -> dict[str, Any]:  # noqa: D102
+        return {
+            **super().param_values(),
+            "C": self.C,
+            "npairs": len(self.pairs),
+            "pair_k": [k for _, k in self.pairs],
+            "nb": len(self.paths),
+            "rows": [path[0] for path in self.paths],
+            "Gamma": self.Gamma,
+            "bound": self.bound,
+        }
 
     @property
     def n_learned(self) -> int:  # noqa: D102
@@ -205,11 +218,9 @@ class RobustAdaptiveController(RobustController):
 
     def estimate(self, state: np.ndarray | None = None) -> np.ndarray:
         """psi_hat after the last :meth:`step` (or from a record's ``meta["controller_state"]``)."""
-        st = self._state if state is None else state
-        if st is None:
+        if state is None and self._state is None:
             return np.zeros(self.p)
-        po = 2 + 4 * self.m + self.C.size + 1 + len(self.pairs)
-        return estimate_from_state(self.params(), po, st, 1 + 3 * self.m, self.q)
+        return projected_estimate(self.param_fields(), self.state_fields(state))
 
     def gains(self) -> dict[str, Any]:  # noqa: D102
         g = super().gains()

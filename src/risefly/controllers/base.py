@@ -20,6 +20,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from risefly.controllers import registry
+from risefly.controllers.dispatch import kind_tag, step_once
+from risefly.controllers.layout import Layout
 from risefly.errors import InputError
 from risefly.validation import as_vector, positive_scalar
 
@@ -27,8 +30,11 @@ from risefly.validation import as_vector, positive_scalar
 class Controller(ABC):
     """Base class of all risefly controllers.
 
-    Subclasses set ``name`` and ``kind`` (the engine's dispatch code) and implement
-    :meth:`params` and :meth:`initial_state`.
+    A subclass declares ``name``, ``kind`` (the engine's compile-time tag, unique), its compiled
+    ``kernel``, its ``param_layout`` and ``state_layout`` (:mod:`risefly.controllers.layout`: the
+    only place its vectors' fields are named and sized), and implements :meth:`dims` and
+    :meth:`param_values`. Defining the class registers it (:mod:`risefly.controllers.registry`):
+    the CLI, the engine, the flight and rig loops and the tests find it there.
 
     Parameters
     ----------
@@ -44,6 +50,18 @@ class Controller(ABC):
     reads_second_derivative: ClassVar[bool] = False
     #: Signals the kernel reads besides e (documentation and tests): subset of {"y", "y_m", "x_m", "x"}.
     reads: ClassVar[frozenset[str]] = frozenset()
+    #: Whether it can fly a black-box plant (JSBSim aircraft, a rig): false for a tuning law.
+    flyable: ClassVar[bool] = True
+    #: The compiled kernel ``step(params, state, t, dt, e, y, y_m, ref, x, u)``.
+    kernel: ClassVar[Any] = None
+    #: Fields of :meth:`params` and of the state vector.
+    param_layout: ClassVar[Layout]
+    state_layout: ClassVar[Layout]
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "kind" in cls.__dict__:  # a concrete controller of its own (not an intermediate base)
+            registry.register(cls)
 
     def __init__(self, m: int) -> None:
         if m < 1:
@@ -54,12 +72,31 @@ class Controller(ABC):
         self._u = np.zeros(self.m)
 
     @abstractmethod
-    def params(self) -> np.ndarray:
-        """The flat float64 parameter vector the kernel reads."""
+    def dims(self) -> dict[str, int]:
+        """The dimensions the layouts are sized by (``m`` and whatever else they use)."""
 
     @abstractmethod
+    def param_values(self) -> dict[str, Any]:
+        """The value of every field of :attr:`param_layout`."""
+
+    def params(self) -> np.ndarray:
+        """The flat float64 parameter vector the kernel reads (packed by :attr:`param_layout`)."""
+        return self.param_layout.pack(self.dims(), self.param_values())
+
     def initial_state(self) -> np.ndarray:
-        """A fresh float64 state vector (its first entry 0 means "not started")."""
+        """A fresh float64 state vector (its first field ``started`` = 0 means "not started")."""
+        return np.zeros(self.state_layout.size(self.dims()))
+
+    def param_fields(self) -> Any:
+        """:meth:`params` as a NamedTuple of named fields."""
+        return self.param_layout.unpack(self.params(), self.dims())
+
+    def state_fields(self, state: np.ndarray | None = None) -> Any:
+        """Named views of ``state`` (default: the state after the last :meth:`step`)."""
+        st = self._state if state is None else state
+        if st is None:
+            st = self.initial_state()
+        return self.state_layout.unpack(st, self.dims())
 
     def gains(self) -> dict[str, Any]:
         """The gains as a name -> value map (written to scenario files and JSON)."""
@@ -144,8 +181,6 @@ class Controller(ABC):
         ndarray, shape (m,)
             The control input to hold until the next sample (a new array).
         """
-        from risefly.controllers.dispatch import kind_tag, step_once
-
         if self._state is None:
             raise InputError("call reset(dt) before step()")
         y = as_vector(y, "y", self.m)

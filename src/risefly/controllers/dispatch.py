@@ -1,46 +1,34 @@
 """The compile-time switch from a controller's ``kind`` to its kernel.
 
 The kind arrives as a tuple of that length (:func:`kind_tag`), so it is part of the *type*: the
-overload below picks the one kernel at typing time. Every controller gets its own machine code,
-a plain robust loop carries none of the adaptive controller's code or register pressure, and each
-specialisation compiles only the kernel it runs.
+overload below picks the one kernel from :mod:`risefly.controllers.registry` at typing time.
+Every controller gets its own machine code, a plain robust loop carries none of the adaptive
+controller's code or register pressure, and each specialisation compiles only the kernel it runs.
+A leaf: it imports no controller (they register themselves when defined).
+
+The overload is not inlined at numba's IR level (``inline="always"`` on it): with the kernels'
+NamedTuple-of-views fields, numba 0.68's overload inliner dropped the kernels' writes through
+those views (measured: e(0) and the integrals stayed 0). The kernel is still inlined into the
+overload's body, and LLVM inlines that small wrapper into the loop.
 """
 
 from __future__ import annotations
 
 import warnings
 
-from numba import njit, types
+from numba import types
 from numba.core.errors import NumbaIRAssumptionWarning
 from numba.extending import overload
 
-from risefly.controllers.adaptive import adaptive_step
-from risefly.controllers.lqr import lqr_step
-from risefly.controllers.mackunis import mackunis_step
-from risefly.controllers.neural import neural_step
-from risefly.controllers.optimal import optimal_step
-from risefly.controllers.pid import pid_step
-from risefly.controllers.robust import FAST, robust_step
-from risefly.controllers.selftuning import selftuning_step
+from risefly.controllers.registry import KERNELS
+from risefly.jit import FAST, loop
 
-__all__ = ["FAST", "controller_step", "kind_tag", "step_once"]
+__all__ = ["controller_step", "kind_tag", "step_once"]
 
 # Inlining the kernels into the loop trips numba's "pedantic" SSA scope check (its own message
 # says so); the compiled code is checked against the NumPy loop in the tests. Silence that
 # category only, so users do not see compiler internals on the first run.
 warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
-
-#: Kernel of each controller kind (the ``kind`` class attribute of its Python class).
-KERNELS = {
-    1: robust_step,
-    2: optimal_step,
-    3: adaptive_step,
-    4: neural_step,
-    5: pid_step,
-    6: lqr_step,
-    7: mackunis_step,
-    8: selftuning_step,
-}
 
 
 def kind_tag(kind: int) -> tuple[int, ...]:
@@ -54,7 +42,7 @@ def controller_step(tag, params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D1
     raise NotImplementedError("controller_step runs inside compiled code; use Controller.step from Python")
 
 
-@overload(controller_step, inline="always", fastmath=FAST)
+@overload(controller_step, fastmath=FAST)
 def _controller_step(tag, params, state, t, dt, e, y, ym, ref, x, u):
     kind = tag.count if isinstance(tag, types.BaseTuple) else 0
     kernel = KERNELS[kind]
@@ -65,7 +53,7 @@ def _controller_step(tag, params, state, t, dt, e, y, ym, ref, x, u):
     return impl
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@loop
 def step_once(tag, params, state, t, dt, e, y, ym, ref, x, u):
     """One controller sample from Python (the same kernel the engine inlines)."""
     controller_step(tag, params, state, t, dt, e, y, ym, ref, x, u)

@@ -21,19 +21,21 @@ Y has a block structure: it is made of ``nb`` copies of one feature vector ``f``
 b sitting in row ``row_b`` of Y; psi_hat is the concatenation of the blocks' q-vectors. Y is never
 formed: Y^T v and Y psi_hat are computed from f directly.
 
-Parameter layout (``params[po:]``): [nb, row_0..row_{nb-1}, Gamma (p), bound (p)], p = nb q.
-State layout (``state[so:]``): [G (p), Xi (m), f_prev (q), e_prev (m)]; psi_hat is recomputed as
-Proj(Gamma G) where needed (:func:`estimate_from_state`), not stored every sample.
+Fields (:func:`learning_param_fields`, :func:`learning_state_fields`, appended to the robust
+layouts by each controller): parameters [nb, rows (nb), Gamma (p), bound (p)], p = nb q; state
+[G (p), Xi (m), f_prev (q), e_prev (m)]; psi_hat is recomputed as Proj(Gamma G) where needed
+(:func:`projected_estimate`), not stored every sample.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
-from numba import njit
 
-from risefly.controllers.robust import FAST
+from risefly.controllers.layout import Field
+from risefly.jit import kernel
 
 # e^r - 1 on |r| <= ln 2 / 2 by its Taylor polynomial: Horner coefficients 1/13! .. 1/1!
 # (truncation < 5e-18); 2^k bit by bit: (bit, 2^bit) from the highest bit k can have (k <= 55)
@@ -43,7 +45,7 @@ _LN2_HI = 6.93147180369123816490e-01  # ln 2 split so that k * _LN2_HI is exact 
 _LN2_LO = 1.90821492927058770002e-10
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+@kernel
 def tanh_fast(v):
     """tanh(v) with no branch and no libm call, so that a loop over it vectorises.
 
@@ -72,36 +74,43 @@ def tanh_fast(v):
     return t if v >= 0.0 else -t
 
 
-def estimate_from_state(params: np.ndarray, po: int, state: np.ndarray, so: int, q: int) -> np.ndarray:
-    """psi_hat = Proj(Gamma G) from a controller's parameter and state vectors."""
-    nb = int(params[po])
-    p = nb * q
-    gam = params[po + 1 + nb : po + 1 + nb + p]
-    bnd = params[po + 1 + nb + p : po + 1 + nb + 2 * p]
-    return np.clip(gam * state[so : so + p], -bnd, bnd)
+def learning_param_fields(q: str) -> tuple[Field, ...]:
+    """Parameter fields of the learning feedforward for a feature vector of ``q`` entries."""
+    return (
+        Field("nb", dim=True, doc="number of blocks of Y"),
+        Field("rows", "nb", "row of Y of each block"),
+        Field("Gamma", f"nb*({q})", "diagonal of the learning gain (5.8)/(6.13)"),
+        Field("bound", f"nb*({q})", "projection box |psi_hat_i| <= bound_i"),
+    )
 
 
-@njit(cache=True, nogil=True, inline="always")
-def learning_state_size(m, nb, q):
-    """Length of the learning part of the state vector (callable from Python and from kernels)."""
-    return nb * q + m + q + m
+def learning_state_fields(q: str) -> tuple[Field, ...]:
+    """State fields of the learning feedforward for a feature vector of ``q`` entries."""
+    return (
+        Field("G", f"nb*({q})", "integrated gradient G_k (psi_hat = Proj(Gamma G))"),
+        Field("Xi", "m", "int_0^t Y psi_hat"),
+        Field("f_prev", q, "features of the previous sample"),
+        Field("e_prev", "m", "e of the previous sample"),
+    )
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
-def learning_feedforward(params, po, state, so, first, dt, e, D, Lam, f, q, u):
-    """Update psi_hat from (e, f) and add -D Xi_k to u (see module docstring)."""
+def projected_estimate(P: Any, S: Any) -> np.ndarray:
+    """psi_hat = Proj(Gamma G) from a controller's named parameter and state fields."""
+    return np.clip(P.Gamma * S.G, -P.bound, P.bound)
+
+
+@kernel
+def learning_feedforward(rows, gam, bnd, G, Xi, fp, ep, first, dt, e, D, Lam, f, u):
+    """Update psi_hat from (e, f) and add -D Xi_k to u (see module docstring).
+
+    ``rows, gam, bnd`` are the parameter fields, ``G, Xi, fp, ep`` the state fields (views,
+    indexed by loop counters: with a runtime offset numba must handle negative indices, which
+    keeps LLVM from vectorising the pass, measured 2x slower).
+    """
     m = e.shape[0]
-    nb = int(params[po])
+    nb = rows.shape[0]
+    q = f.shape[0]
     p = nb * q
-    # Views indexed by loop counters, not state[offset + k]: with a runtime offset numba must
-    # handle negative indices, which keeps LLVM from vectorising the pass (measured 2x slower).
-    rows = params[po + 1 : po + 1 + nb]
-    gam = params[po + 1 + nb : po + 1 + nb + p]
-    bnd = params[po + 1 + nb + p : po + 1 + nb + 2 * p]
-    G = state[so : so + p]
-    Xi = state[so + p : so + p + m]
-    fp = state[so + p + m : so + p + m + q]
-    ep = state[so + p + m + q : so + p + 2 * m + q]
     if first:
         for j in range(p):
             G[j] = 0.0

@@ -24,34 +24,48 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from risefly.controllers.base import Controller
-from risefly.controllers.robust import FAST
+from risefly.controllers.layout import Field, Layout
 from risefly.errors import InputError
+from risefly.jit import kernel
 from risefly.validation import as_matrix, positive_scalar
 
+PARAMS = Layout(
+    "lqr_params",
+    [
+        Field("n", dim=True, doc="plant state dimension"),
+        Field("Kx", "m*n", "state gain, row-major"),
+        Field("Kxi", "m*m", "integral gain, row-major"),
+        Field("F1", "m*n", "B^+, row-major"),
+        Field("F2", "m*n", "B^+ A, row-major"),
+    ],
+    mutable=False,
+)
+STATE = Layout(
+    "lqr_state", [Field("started", doc="0 before the first sample"), Field("xi", "m", "int e")], mutable=True
+)
+lqr_param_views = PARAMS.views_function()
+lqr_state_views = STATE.views_function()
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+
+@kernel
 def lqr_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [n, Kx (m n), Kxi (m m), F1 = B^+ (m n), F2 = B^+ A (m n)];  state: [started, xi (m)]
     m = e.shape[0]
-    n = int(params[0])
-    kx = 1
-    ki = kx + m * n
-    f1 = ki + m * m
-    f2 = f1 + m * n
-    state[0] = 1.0
+    P = lqr_param_views(params, m)
+    S = lqr_state_views(state, m)
+    n = P.n
+    S.started[0] = 1.0
     for i in range(m):
         acc = 0.0
         for j in range(n):
-            acc -= params[kx + i * n + j] * (x[j] - ref[j])
-            acc += params[f1 + i * n + j] * ref[n + j] - params[f2 + i * n + j] * ref[j]
+            acc -= P.Kx[i * n + j] * (x[j] - ref[j])
+            acc += P.F1[i * n + j] * ref[n + j] - P.F2[i * n + j] * ref[j]
         for j in range(m):
-            acc -= params[ki + i * m + j] * state[1 + j]
+            acc -= P.Kxi[i * m + j] * S.xi[j]
         u[i] = acc
     for i in range(m):
-        state[1 + i] += dt * e[i]
+        S.xi[i] += dt * e[i]
 
 
 class LQRController(Controller):
@@ -69,6 +83,9 @@ class LQRController(Controller):
 
     name = "lqr"
     kind = 6
+    kernel = lqr_step
+    param_layout = PARAMS
+    state_layout = STATE
     reads = frozenset({"y", "y_m", "x_m", "x"})
 
     def __init__(
@@ -117,11 +134,11 @@ class LQRController(Controller):
             spec.setdefault(key, val)
         return super().from_spec(spec, plant)  # type: ignore[return-value]
 
-    def params(self) -> np.ndarray:  # noqa: D102
-        return np.concatenate(([self.n], self.Kx.ravel(), self.Kxi.ravel(), self.F1.ravel(), self.F2.ravel()))
+    def dims(self) -> dict[str, int]:  # noqa: D102
+        return {"m": self.m, "n": self.n}
 
-    def initial_state(self) -> np.ndarray:  # noqa: D102
-        return np.zeros(1 + self.m)
+    def param_values(self) -> dict[str, Any]:  # noqa: D102
+        return {"n": self.n, "Kx": self.Kx, "Kxi": self.Kxi, "F1": self.F1, "F2": self.F2}
 
     def gains(self) -> dict[str, Any]:  # noqa: D102
         out: dict[str, Any] = {"q_x": self.q_x, "q_i": self.q_i, "r": self.r}

@@ -29,69 +29,82 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from risefly.controllers.base import Controller
-from risefly.controllers.learning import learning_feedforward, learning_state_size
-from risefly.controllers.robust import FAST
+from risefly.controllers.layout import Field, Layout
+from risefly.controllers.learning import learning_feedforward, learning_param_fields, learning_state_fields
 from risefly.errors import InputError
+from risefly.jit import kernel
 from risefly.validation import as_matrix, as_vector, positive_scalar, positive_vector
 
+Q = "2*n"  # regressor [x_m; x_m']
+PARAMS = Layout(
+    "mackunis_params",
+    [
+        Field("alpha", "m", "alpha of (3.35)"),
+        Field("ks1", "m", "k_s + 1 of (3.35)"),
+        Field("beta", "m", "beta of (3.35)"),
+        Field("Omega_inv", "m*m", "Omega_hat^-1 = (C B_hat)^-1, row-major"),
+        Field("minus_ones", "m", "-1 per output: the learning term enters with D = -I"),
+        *learning_param_fields(Q),
+    ],
+    mutable=False,
+)
+STATE = Layout(
+    "mackunis_state",
+    [
+        Field("started", doc="0 before the first sample"),
+        Field("e0", "m", "e_M(0)"),
+        Field("Iu", "m", "int alpha u"),
+        Field("Iy", "m", "int alpha (k_s + I) e_M"),
+        Field("Is", "m", "int beta Sgn(e_M)"),
+        Field("eM", "m", "e_M = y_m - y"),
+        Field("ff", "m", "int Y_A theta_hat_A, scratch"),
+        *learning_state_fields(Q),
+        Field("f", Q, "regressor [x_m; x_m'], scratch"),
+    ],
+    mutable=True,
+)
+mackunis_param_views = PARAMS.views_function()
+mackunis_state_views = STATE.views_function()
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+
+@kernel
 def mackunis_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [alpha(m), ks1 = k_s + 1 (m), beta(m), Omega_hat^-1 (m m), minus_ones(m), learning block]
-    # state:  [started, e0(m), Iu(m), Iy(m), Is(m), eM(m), ff(m), learning block, f (2n)]
     m = e.shape[0]
     n = ref.shape[0] // 3
-    q = 2 * n
-    al, ks1, be, oi, neg = 0, m, 2 * m, 3 * m, 3 * m + m * m
-    po = neg + m
-    e0, Iu, Iy, Is, eM, ff = 1, 1 + m, 1 + 2 * m, 1 + 3 * m, 1 + 4 * m, 1 + 5 * m
-    so = 1 + 6 * m
-    first = state[0] == 0.0
+    P = mackunis_param_views(params, m, n)
+    S = mackunis_state_views(state, m, P.nb, n)
+    first = S.started[0] == 0.0
     for i in range(m):
-        state[eM + i] = -e[i]
+        S.eM[i] = -e[i]
         if first:
-            state[e0 + i] = -e[i]
-            state[Iu + i] = 0.0
-            state[Iy + i] = 0.0
-            state[Is + i] = 0.0
-    state[0] = 1.0
-    nb = m
-    fo = so + learning_state_size(m, nb, q)
+            S.e0[i] = -e[i]
+            S.Iu[i] = 0.0
+            S.Iy[i] = 0.0
+            S.Is[i] = 0.0
+    S.started[0] = 1.0
     for k in range(n):
-        state[fo + k] = ref[k]
-        state[fo + n + k] = ref[n + k]
+        S.f[k] = ref[k]
+        S.f[n + k] = ref[n + k]
     # ff = int_0^t Y_A theta_hat_A (learning_feedforward subtracts D Xi; D = -1 here)
     for i in range(m):
-        state[ff + i] = 0.0
+        S.ff[i] = 0.0
     learning_feedforward(
-        params,
-        po,
-        state,
-        so,
-        first,
-        dt,
-        state[eM : eM + m],
-        params[neg : neg + m],
-        params[al : al + m],
-        state[fo : fo + q],
-        q,
-        state[ff : ff + m],
+        P.rows, P.Gamma, P.bound, S.G, S.Xi, S.f_prev, S.e_prev, first, dt, S.eM, P.minus_ones, P.alpha, S.f, S.ff
     )
     for i in range(m):
         acc = 0.0
         for j in range(m):
-            bracket = params[ks1 + j] * (state[eM + j] - state[e0 + j]) + state[Iy + j] + state[Is + j] + state[ff + j]
-            acc += params[oi + i * m + j] * bracket
-        u[i] = -params[al + i] * state[Iu + i] + acc
+            bracket = P.ks1[j] * (S.eM[j] - S.e0[j]) + S.Iy[j] + S.Is[j] + S.ff[j]
+            acc += P.Omega_inv[i * m + j] * bracket
+        u[i] = -P.alpha[i] * S.Iu[i] + acc
     for i in range(m):
-        ei = state[eM + i]
+        ei = S.eM[i]
         s = 1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)
-        state[Iu + i] += dt * u[i]
-        state[Iy + i] += dt * params[al + i] * params[ks1 + i] * ei
-        state[Is + i] += dt * params[be + i] * s
+        S.Iu[i] += dt * u[i]
+        S.Iy[i] += dt * P.alpha[i] * P.ks1[i] * ei
+        S.Is[i] += dt * P.beta[i] * s
 
 
 class MacKunis2009Controller(Controller):
@@ -113,6 +126,9 @@ class MacKunis2009Controller(Controller):
 
     name = "mackunis2009"
     kind = 7
+    kernel = mackunis_step
+    param_layout = PARAMS
+    state_layout = STATE
     reads = frozenset({"y", "y_m", "x_m"})
 
     def __init__(
@@ -148,26 +164,22 @@ class MacKunis2009Controller(Controller):
         spec.setdefault("n", plant.n)
         return super().from_spec(spec, plant)  # type: ignore[return-value]
 
-    def params(self) -> np.ndarray:  # noqa: D102
-        q = 2 * self.n
-        p = self.m * q
-        return np.concatenate(
-            (
-                self.alpha,
-                self.k_s + 1.0,
-                self.beta,
-                np.linalg.inv(self.Omega_hat).ravel(),
-                -np.ones(self.m),
-                [self.m],
-                np.arange(self.m),
-                np.full(p, self.Gamma_A),
-                np.full(p, self.bound),
-            )
-        )
+    def dims(self) -> dict[str, int]:  # noqa: D102
+        return {"m": self.m, "n": self.n, "nb": self.m}
 
-    def initial_state(self) -> np.ndarray:  # noqa: D102
-        q = 2 * self.n
-        return np.zeros(1 + 6 * self.m + learning_state_size(self.m, self.m, q) + q)
+    def param_values(self) -> dict[str, Any]:  # noqa: D102
+        p = self.m * 2 * self.n
+        return {
+            "alpha": self.alpha,
+            "ks1": self.k_s + 1.0,
+            "beta": self.beta,
+            "Omega_inv": np.linalg.inv(self.Omega_hat),
+            "minus_ones": -np.ones(self.m),
+            "nb": self.m,
+            "rows": np.arange(self.m),
+            "Gamma": np.full(p, self.Gamma_A),
+            "bound": np.full(p, self.bound),
+        }
 
     @property
     def n_learned(self) -> int:  # noqa: D102

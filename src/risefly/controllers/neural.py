@@ -15,27 +15,42 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
-from risefly.controllers.learning import estimate_from_state, learning_feedforward, learning_state_size, tanh_fast
-from risefly.controllers.robust import FAST, RobustController, robust_step
+from risefly.controllers.layout import Field
+from risefly.controllers.learning import (
+    learning_feedforward,
+    learning_param_fields,
+    learning_state_fields,
+    projected_estimate,
+    tanh_fast,
+)
+from risefly.controllers.robust import PARAMS as ROBUST_PARAMS
+from risefly.controllers.robust import STATE as ROBUST_STATE
+from risefly.controllers.robust import RobustController, robust_step
+from risefly.jit import kernel
 from risefly.validation import positive_scalar, positive_vector
 
+Q = "3*n"  # length of x_d = [x_m; x_m'; x_m''] (6.10)
+PARAMS = ROBUST_PARAMS.extend("neural_params", *learning_param_fields(Q))
+STATE = ROBUST_STATE.extend(
+    "neural_state", *learning_state_fields(Q), Field("sigma", Q, "sigma(x_d) of (6.11), scratch")
+)
+neural_param_views = PARAMS.views_function()
+neural_state_views = STATE.views_function()
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+
+@kernel
 def neural_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [robust (2 + 4m), learning block];  state: [robust (1 + 3m), learning block, sigma (3n)]
     m = e.shape[0]
-    q = ref.shape[0]
-    first = state[0] == 0.0
+    n = ref.shape[0] // 3
+    P = neural_param_views(params, m, n)
+    S = neural_state_views(state, m, P.nb, n)
+    first = S.started[0] == 0.0
     robust_step(params, state, t, dt, e, y, ym, ref, x, u)
-    po = 2 + 4 * m
-    so = 1 + 3 * m
-    fo = so + learning_state_size(m, m, q)
-    f = state[fo : fo + q]  # one view, indexed by the counter: this loop vectorises (tanh_fast)
-    for k in range(q):
+    f = S.sigma  # one view, indexed by the counter: this loop vectorises (tanh_fast)
+    for k in range(3 * n):
         f[k] = tanh_fast(ref[k])
-    learning_feedforward(params, po, state, so, first, dt, e, params[2 : 2 + m], params[2 + 2 * m : 2 + 3 * m], f, q, u)
+    learning_feedforward(P.rows, P.Gamma, P.bound, S.G, S.Xi, S.f_prev, S.e_prev, first, dt, e, P.D, P.Lambda, f, u)
 
 
 class NeuralRobustController(RobustController):
@@ -55,6 +70,9 @@ class NeuralRobustController(RobustController):
 
     name = "nn_robust"
     kind = 4
+    kernel = neural_step
+    param_layout = PARAMS
+    state_layout = STATE
     reads = frozenset({"y", "y_m", "x_m"})
     reads_second_derivative = True
 
@@ -83,12 +101,18 @@ class NeuralRobustController(RobustController):
         spec.setdefault("n", plant.n)
         return super().from_spec(spec, plant)  # type: ignore[return-value]
 
-    def params(self) -> np.ndarray:  # noqa: D102
-        p = self.q * self.m
-        return np.concatenate((super().params(), [self.m], np.arange(self.m), np.full(p, self.k_n), self.bound))
+    def dims(self) -> dict[str, int]:  # noqa: D102
+        return {"m": self.m, "n": self.n, "nb": self.m}
 
-    def initial_state(self) -> np.ndarray:  # noqa: D102
-        return np.zeros(1 + 3 * self.m + learning_state_size(self.m, self.m, self.q) + self.q)
+    def param_values(self) -> dict[str, Any]:  # noqa: D102
+        p = self.q * self.m
+        return {
+            **super().param_values(),
+            "nb": self.m,
+            "rows": np.arange(self.m),
+            "Gamma": np.full(p, self.k_n),
+            "bound": self.bound,
+        }
 
     @property
     def n_learned(self) -> int:  # noqa: D102
@@ -96,10 +120,9 @@ class NeuralRobustController(RobustController):
 
     def weights(self, state: np.ndarray | None = None) -> np.ndarray:
         """phi_hat as a 3n x m matrix (column i feeds output i), after the last :meth:`step`."""
-        st = self._state if state is None else state
-        if st is None:
+        if state is None and self._state is None:
             return np.zeros((self.q, self.m))
-        return estimate_from_state(self.params(), 2 + 4 * self.m, st, 1 + 3 * self.m, self.q).reshape(self.m, self.q).T
+        return projected_estimate(self.param_fields(), self.state_fields(state)).reshape(self.m, self.q).T
 
     def gains(self) -> dict[str, Any]:  # noqa: D102
         g = super().gains()

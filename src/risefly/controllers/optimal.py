@@ -13,23 +13,28 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
-from risefly.controllers.robust import FAST, RobustController, robust_step
+from risefly.controllers.layout import Field
+from risefly.controllers.robust import PARAMS as ROBUST_PARAMS
+from risefly.controllers.robust import STATE as ROBUST_STATE
+from risefly.controllers.robust import RobustController, robust_step
+from risefly.jit import kernel
 from risefly.validation import spd_matrix
 
+PARAMS = ROBUST_PARAMS.extend("optimal_params", Field("Rinv", "m*m", "R^-1 of (4.19), row-major (= Q, (4.17))"))
+optimal_param_views = PARAMS.views_function()
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+
+@kernel
 def optimal_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [robust params (2 + 4m), R^-1 (m*m, row-major)]
     m = e.shape[0]
     robust_step(params, state, t, dt, e, y, ym, ref, x, u)
-    o = 2 + 4 * m
+    P = optimal_param_views(params, m)
     for i in range(m):
         acc = 0.0
         for j in range(m):
-            acc += params[o + i * m + j] * e[j]
-        u[i] -= params[2 + i] * acc
+            acc += P.Rinv[i * m + j] * e[j]
+        u[i] -= P.D[i] * acc
 
 
 class RobustOptimalController(RobustController):
@@ -45,6 +50,9 @@ class RobustOptimalController(RobustController):
 
     name = "robust_optimal"
     kind = 2
+    kernel = optimal_step
+    param_layout = PARAMS
+    state_layout = ROBUST_STATE
 
     def __init__(
         self,
@@ -60,8 +68,8 @@ class RobustOptimalController(RobustController):
         self.R = spd_matrix(R, self.m, "R")
         self.Q = np.linalg.inv(self.R)  # (4.17): Q = R^-1
 
-    def params(self) -> np.ndarray:  # noqa: D102
-        return np.concatenate((super().params(), self.Q.ravel()))
+    def param_values(self) -> dict[str, Any]:  # noqa: D102
+        return {**super().param_values(), "Rinv": self.Q}
 
     def gains(self) -> dict[str, Any]:  # noqa: D102
         g = super().gains()

@@ -19,47 +19,68 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from risefly.controllers.base import Controller
-from risefly.controllers.robust import FAST
+from risefly.controllers.layout import Field, Layout
 from risefly.errors import InputError
+from risefly.jit import kernel
 from risefly.validation import as_vector, positive_scalar, positive_vector, sign_vector
 
+PARAMS = Layout(
+    "pid_params",
+    [
+        Field("tau_d", doc="derivative low-pass time constant [s]"),
+        Field("D", "m", "signs of the control effectiveness"),
+        Field("Kp", "m"),
+        Field("Ki", "m"),
+        Field("Kd", "m"),
+        Field("Kff", "m", "set-point feed-forward"),
+        Field("i_max", "m", "integrator clamp"),
+        Field("u_max", "m", "output limit of the anti-windup"),
+    ],
+    mutable=False,
+)
+STATE = Layout(
+    "pid_state",
+    [
+        Field("started", doc="0 before the first sample"),
+        Field("I", "m", "integrator"),
+        Field("y_prev", "m", "y of the previous sample"),
+        Field("v", "m", "filtered -y'"),
+    ],
+    mutable=True,
+)
+pid_param_views = PARAMS.views_function()
+pid_state_views = STATE.views_function()
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+
+@kernel
 def pid_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [tau_d, D, Kp, Ki, Kd, Kff, i_max, u_max]; state: [started, I(m), y_prev(m), v(m)]
     m = e.shape[0]
-    tau = params[0]
-    if state[0] == 0.0:
+    P = pid_param_views(params, m)
+    S = pid_state_views(state, m)
+    if S.started[0] == 0.0:
         for i in range(m):
-            state[1 + i] = 0.0
-            state[1 + m + i] = y[i]
-            state[1 + 2 * m + i] = 0.0
-        state[0] = 1.0
-    a = dt / (tau + dt)
+            S.I[i] = 0.0
+            S.y_prev[i] = y[i]
+            S.v[i] = 0.0
+        S.started[0] = 1.0
+    a = dt / (P.tau_d + dt)
     for i in range(m):
-        d = params[1 + i]
-        kp = params[1 + m + i]
-        ki = params[1 + 2 * m + i]
-        kd = params[1 + 3 * m + i]
-        kff = params[1 + 4 * m + i]
-        imax = params[1 + 5 * m + i]
-        umax = params[1 + 6 * m + i]
+        umax = P.u_max[i]
         err = -e[i]
-        raw = -(y[i] - state[1 + m + i]) / dt
-        v = state[1 + 2 * m + i] + a * (raw - state[1 + 2 * m + i])
-        integ = state[1 + i]
-        core = kp * err + integ + kd * v + kff * ym[i]
+        raw = -(y[i] - S.y_prev[i]) / dt
+        v = S.v[i] + a * (raw - S.v[i])
+        integ = S.I[i]
+        core = P.Kp[i] * err + integ + P.Kd[i] * v + P.Kff[i] * ym[i]
         out = min(max(core, -umax), umax)
-        u[i] = d * out
+        u[i] = P.D[i] * out
         saturated_same_way = (core >= umax and err > 0.0) or (core <= -umax and err < 0.0)
         if not saturated_same_way:
-            integ = min(max(integ + dt * ki * err, -imax), imax)
-        state[1 + i] = integ
-        state[1 + m + i] = y[i]
-        state[1 + 2 * m + i] = v
+            integ = min(max(integ + dt * P.Ki[i] * err, -P.i_max[i]), P.i_max[i])
+        S.I[i] = integ
+        S.y_prev[i] = y[i]
+        S.v[i] = v
 
 
 class PIDController(Controller):
@@ -83,6 +104,9 @@ class PIDController(Controller):
 
     name = "pid"
     kind = 5
+    kernel = pid_step
+    param_layout = PARAMS
+    state_layout = STATE
     reads = frozenset({"y", "y_m"})
 
     def __init__(
@@ -107,11 +131,20 @@ class PIDController(Controller):
         self.u_max = _limit(u_max, "u_max", self.m)
         self.tau_d = positive_scalar(tau_d, "tau_d")
 
-    def params(self) -> np.ndarray:  # noqa: D102
-        return np.concatenate(([self.tau_d], self.D, self.Kp, self.Ki, self.Kd, self.Kff, self.i_max, self.u_max))
+    def dims(self) -> dict[str, int]:  # noqa: D102
+        return {"m": self.m}
 
-    def initial_state(self) -> np.ndarray:  # noqa: D102
-        return np.zeros(1 + 3 * self.m)
+    def param_values(self) -> dict[str, Any]:  # noqa: D102
+        return {
+            "tau_d": self.tau_d,
+            "D": self.D,
+            "Kp": self.Kp,
+            "Ki": self.Ki,
+            "Kd": self.Kd,
+            "Kff": self.Kff,
+            "i_max": self.i_max,
+            "u_max": self.u_max,
+        }
 
     def gains(self) -> dict[str, Any]:  # noqa: D102
         return {"Kp": self.Kp.tolist(), "Ki": self.Ki.tolist(), "Kd": self.Kd.tolist()}

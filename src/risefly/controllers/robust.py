@@ -14,46 +14,69 @@ replaces Sgn(e) by tanh(k e) (k = 5 on the rig): ``sign_function="tanh"``.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from numba import njit
 
 from risefly.controllers.base import Controller
+from risefly.controllers.layout import Field, Layout
 from risefly.errors import InputError
+from risefly.jit import kernel
 from risefly.validation import positive_scalar, positive_vector, sign_vector
 
 SGN, TANH = 0, 1
 
-#: LLVM fast-math flags of every kernel: reassociation and FMA contraction shorten the serial
-#: dependency chain of the closed loop (e -> u -> x' -> x -> e); no "nnan"/"ninf", so NaN and Inf
-#: still propagate and the divergence checks keep working. Results stay deterministic.
-FAST = {"reassoc", "contract", "nsz", "arcp"}
+PARAMS = Layout(
+    "robust_params",
+    [
+        Field("mode", doc="0: Sgn(e) (3.17), 1: tanh(k e) (Sec. 3.5)"),
+        Field("tanh_gain", doc="k of tanh(k e)"),
+        Field("D", "m", "signs of the SDU decomposition of CB (3.6)"),
+        Field("K", "m", "diagonal of K (3.18)"),
+        Field("Lambda", "m", "diagonal of Lambda (3.16)"),
+        Field("beta", "m", "diagonal of beta (3.17)"),
+    ],
+    mutable=False,
+)
+STATE = Layout(
+    "robust_state",
+    [
+        Field("started", doc="0 before the first sample"),
+        Field("e0", "m", "e(0) of (3.16)"),
+        Field("int_e", "m", "int_0^t e (forward-Euler sum of the previous samples)"),
+        Field("Pi", "m", "Pi of (3.17)"),
+    ],
+    mutable=True,
+)
+robust_param_views = PARAMS.views_function()
+robust_state_views = STATE.views_function()
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+@kernel
+def sign_of(mode, kt, v):
+    """Sgn(v) (branch-free: at steady state the sign of e flips almost every sample) or tanh(k v)."""
+    return (1.0 * (v > 0.0) - 1.0 * (v < 0.0)) if mode == 0.0 else np.tanh(kt * v)
+
+
+@kernel
 def robust_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [mode, tanh_gain, D(m), K(m), Lambda(m), beta(m)];  state: [started, e0(m), int_e(m), Pi(m)]
     m = e.shape[0]
-    if state[0] == 0.0:
+    P = robust_param_views(params, m)
+    S = robust_state_views(state, m)
+    if S.started[0] == 0.0:
         for i in range(m):
-            state[1 + i] = e[i]
-            state[1 + m + i] = 0.0
-            state[1 + 2 * m + i] = 0.0
-        state[0] = 1.0
-    mode = params[0]
-    kt = params[1]
+            S.e0[i] = e[i]
+            S.int_e[i] = 0.0
+            S.Pi[i] = 0.0
+        S.started[0] = 1.0
     for i in range(m):
-        d = params[2 + i]
-        k = params[2 + m + i]
-        lam = params[2 + 2 * m + i]
-        beta = params[2 + 3 * m + i]
+        d = P.D[i]
         ei = e[i]
-        integ = state[1 + m + i]
-        pi = state[1 + 2 * m + i]
-        u[i] = -d * k * (ei - state[1 + i] + lam * integ) - d * pi
-        # branch-free sign: at steady state the sign of e flips almost every sample (mispredictions)
-        s = (1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)) if mode == 0.0 else np.tanh(kt * ei)
-        state[1 + m + i] = integ + dt * ei
-        state[1 + 2 * m + i] = pi + dt * beta * s
+        integ = S.int_e[i]
+        pi = S.Pi[i]
+        u[i] = -d * P.K[i] * (ei - S.e0[i] + P.Lambda[i] * integ) - d * pi
+        S.int_e[i] = integ + dt * ei
+        S.Pi[i] = pi + dt * P.beta[i] * sign_of(P.mode, P.tanh_gain, ei)
 
 
 class RobustController(Controller):
@@ -79,6 +102,9 @@ class RobustController(Controller):
 
     name = "robust"
     kind = 1
+    kernel = robust_step
+    param_layout = PARAMS
+    state_layout = STATE
     shares_family_gains = True
     reads = frozenset({"y", "y_m"})
 
@@ -112,12 +138,19 @@ class RobustController(Controller):
         kd = positive_vector(k_d, "k_d", m - 1, allow_zero=True) if m > 1 else np.zeros(0)
         return 1.0 + k_g + np.append(kd, 0.0)
 
-    def params(self) -> np.ndarray:  # noqa: D102
-        mode = SGN if self.sign_function == "sgn" else TANH
-        return np.concatenate(([mode, self.tanh_gain], self.D, self.K, self.Lambda, self.beta))
+    def dims(self) -> dict[str, int]:  # noqa: D102
+        return {"m": self.m}
 
-    def initial_state(self) -> np.ndarray:  # noqa: D102
-        return np.zeros(1 + 3 * self.m)
+    def param_values(self) -> dict[str, Any]:  # noqa: D102
+        mode = SGN if self.sign_function == "sgn" else TANH
+        return {
+            "mode": mode,
+            "tanh_gain": self.tanh_gain,
+            "D": self.D,
+            "K": self.K,
+            "Lambda": self.Lambda,
+            "beta": self.beta,
+        }
 
     def gains(self) -> dict[str, list[float]]:  # noqa: D102
         return {"K": self.K.tolist(), "beta": self.beta.tolist(), "Lambda": self.Lambda.tolist()}

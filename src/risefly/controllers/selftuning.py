@@ -38,50 +38,65 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
-from risefly.controllers.robust import FAST, RobustController
+from risefly.controllers.layout import Field
+from risefly.controllers.robust import PARAMS as ROBUST_PARAMS
+from risefly.controllers.robust import STATE as ROBUST_STATE
+from risefly.controllers.robust import RobustController, sign_of
 from risefly.errors import InputError
+from risefly.jit import kernel
 from risefly.validation import positive_scalar
 
+PARAMS = ROBUST_PARAMS.extend(
+    "selftuning_params",
+    Field("gamma_K", doc="adaptation rate of K"),
+    Field("gamma_beta", doc="adaptation rate of beta"),
+    Field("tau_r", doc="time constant of the low-pass on r [s]"),
+    Field("K_max", "m", "ceiling of K(t)"),
+    Field("beta_max", "m", "ceiling of beta(t)"),
+)
+STATE = ROBUST_STATE.extend(
+    "selftuning_state",
+    Field("K_t", "m", "K(t), starts at K"),
+    Field("beta_t", "m", "beta(t), starts at beta"),
+    Field("e_prev", "m", "e of the previous sample"),
+    Field("r_f", "m", "low-pass filtered r = e' + Lambda e"),
+)
+selftuning_param_views = PARAMS.views_function()
+selftuning_state_views = STATE.views_function()
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+
+@kernel
 def selftuning_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
-    # params: [mode, tanh_gain, D, K0, Lambda, beta0, gamma_K, gamma_beta, tau_r, K_max(m), beta_max(m)]
-    # state:  [started, e0, int_e, Pi, K(t), beta(t), e_prev, r_filtered]
     m = e.shape[0]
-    gk = params[2 + 4 * m]
-    gb = params[3 + 4 * m]
-    a = dt / (params[4 + 4 * m] + dt)
-    if state[0] == 0.0:
+    P = selftuning_param_views(params, m)
+    S = selftuning_state_views(state, m)
+    a = dt / (P.tau_r + dt)
+    if S.started[0] == 0.0:
         for i in range(m):
-            state[1 + i] = e[i]
-            state[1 + m + i] = 0.0
-            state[1 + 2 * m + i] = 0.0
-            state[1 + 3 * m + i] = params[2 + m + i]
-            state[1 + 4 * m + i] = params[2 + 3 * m + i]
-            state[1 + 5 * m + i] = e[i]
-            state[1 + 6 * m + i] = 0.0
-        state[0] = 1.0
+            S.e0[i] = e[i]
+            S.int_e[i] = 0.0
+            S.Pi[i] = 0.0
+            S.K_t[i] = P.K[i]
+            S.beta_t[i] = P.beta[i]
+            S.e_prev[i] = e[i]
+            S.r_f[i] = 0.0
+        S.started[0] = 1.0
     for i in range(m):
-        d = params[2 + i]
-        lam = params[2 + 2 * m + i]
-        k = state[1 + 3 * m + i]
-        beta = state[1 + 4 * m + i]
+        d = P.D[i]
+        lam = P.Lambda[i]
+        k = S.K_t[i]
+        beta = S.beta_t[i]
         ei = e[i]
-        u[i] = -d * k * (ei - state[1 + i] + lam * state[1 + m + i]) - d * state[1 + 2 * m + i]
-        if params[0] == 0.0:
-            s = 1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)
-        else:
-            s = np.tanh(params[1] * ei)
-        state[1 + m + i] += dt * ei
-        state[1 + 2 * m + i] += dt * beta * s
-        r_raw = (ei - state[1 + 5 * m + i]) / dt + lam * ei  # r = e' + Lambda e, backward difference
-        r = state[1 + 6 * m + i] + a * (r_raw - state[1 + 6 * m + i])  # low-pass: removes the Sgn chatter
-        state[1 + 6 * m + i] = r
-        state[1 + 5 * m + i] = ei
-        state[1 + 3 * m + i] = min(k + dt * gk * r * r, params[5 + 4 * m + i])
-        state[1 + 4 * m + i] = min(beta + dt * gb * abs(r), params[5 + 5 * m + i])
+        u[i] = -d * k * (ei - S.e0[i] + lam * S.int_e[i]) - d * S.Pi[i]
+        S.int_e[i] += dt * ei
+        S.Pi[i] += dt * beta * sign_of(P.mode, P.tanh_gain, ei)
+        r_raw = (ei - S.e_prev[i]) / dt + lam * ei  # r = e' + Lambda e, backward difference
+        r = S.r_f[i] + a * (r_raw - S.r_f[i])  # low-pass: removes the Sgn chatter
+        S.r_f[i] = r
+        S.e_prev[i] = ei
+        S.K_t[i] = min(k + dt * P.gamma_K * r * r, P.K_max[i])
+        S.beta_t[i] = min(beta + dt * P.gamma_beta * abs(r), P.beta_max[i])
 
 
 def _ceiling(value: object, name: str, m: int) -> np.ndarray:
@@ -113,6 +128,10 @@ class SelfTuningRobustController(RobustController):
 
     name = "robust_selftuning"
     kind = 8
+    kernel = selftuning_step
+    param_layout = PARAMS
+    state_layout = STATE
+    flyable = False  # a tuning law: tune on a model (risefly tune), then fly the frozen gains
     shares_family_gains = True
 
     def __init__(
@@ -136,21 +155,22 @@ class SelfTuningRobustController(RobustController):
         self.gamma_K = positive_scalar(gamma_K, "gamma_K")
         self.gamma_beta = positive_scalar(gamma_beta, "gamma_beta")
 
-    def params(self) -> np.ndarray:  # noqa: D102
-        return np.concatenate(
-            (super().params(), [self.gamma_K, self.gamma_beta, self.tau_r], self.K_max, self.beta_max)
-        )
-
-    def initial_state(self) -> np.ndarray:  # noqa: D102
-        return np.zeros(1 + 7 * self.m)
+    def param_values(self) -> dict[str, Any]:  # noqa: D102
+        return {
+            **super().param_values(),
+            "gamma_K": self.gamma_K,
+            "gamma_beta": self.gamma_beta,
+            "tau_r": self.tau_r,
+            "K_max": self.K_max,
+            "beta_max": self.beta_max,
+        }
 
     def tuned_gains(self, state: np.ndarray | None = None) -> dict[str, Any]:
         """K and beta reached so far (from ``state``, or the last Python-stepped state)."""
-        st = self._state if state is None else state
-        m = self.m
-        if st is None or st[0] == 0.0:
+        if (state is None and self._state is None) or self.state_fields(state).started[0] == 0.0:
             return {"K": self.K.tolist(), "beta": self.beta.tolist()}
-        return {"K": st[1 + 3 * m : 1 + 4 * m].tolist(), "beta": st[1 + 4 * m : 1 + 5 * m].tolist()}
+        S = self.state_fields(state)
+        return {"K": S.K_t.tolist(), "beta": S.beta_t.tolist()}
 
     def gains(self) -> dict[str, Any]:  # noqa: D102
         g = super().gains()

@@ -18,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from risefly.controllers.dispatch import FAST, controller_step
+from risefly.controllers.dispatch import controller_step
+from risefly.jit import FAST
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)

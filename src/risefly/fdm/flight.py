@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from risefly.controllers import registry
 from risefly.controllers.dispatch import kind_tag
 from risefly.engine.compiled import SimOptions, build_record
 from risefly.errors import DivergedError, InputError
@@ -44,8 +45,8 @@ from risefly.record import SimulationRecord
 from risefly.reference import ReferenceModel, first_order_reference
 from risefly.scenario import Scenario, build_controller
 
-#: Controllers ``risefly fly`` offers.
-FLY_CONTROLLERS = ("robust", "robust_optimal", "robust_adaptive", "nn_robust", "mackunis2009", "pid", "lqr")
+#: Controllers ``risefly fly`` offers (from the registry: every controller not marked unflyable).
+FLY_CONTROLLERS = registry.flyable()
 _FAMILY = ("robust", "robust_optimal", "robust_adaptive", "nn_robust")
 
 #: The default manoeuvre: pitch-rate and roll-rate doublets, an airspeed step, yaw rate held at 0.
@@ -201,8 +202,7 @@ def fly(
 
 
 def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:
-    from risefly.controllers.robust import RobustController
-    from risefly.fdm.sample import flight_sample
+    from risefly.fdm.sample import anti_windup_fields, flight_sample
 
     dt = jsb.dt
     n, m = linear.n, linear.m
@@ -221,11 +221,11 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:
     tag, params, state = kind_tag(ctrl.kind), ctrl.params(), ctrl.initial_state()
     reads_ref = bool(ctrl.reads & {"x_m", "x"})
     ref = np.zeros(3 * n) if reads_ref else np.empty(0)
-    anti_windup = isinstance(ctrl, RobustController)  # the thesis family shares the robust layout
+    anti_windup = anti_windup_fields(ctrl)  # by field name: the thesis' robust family
     props = state_properties()
     x_trim = np.array([jsb.fdm[p] * s for p, s in props])
     xv = np.zeros(n)
-    u, u_app, ym, e, scratch = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(n)
+    u, u_app, ym, e, scratch, saved = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(2 * m)
     rows = {k: np.full((N, w), np.nan) for k, w in (("y", m), ("y_m", m), ("u", m), ("u_cmd", m), ("x_m", n), ("x", n))}
     observed: dict[str, list[float]] = {}
     status, failure = "ok", ""
@@ -244,7 +244,7 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:
         c0 = time.perf_counter()
         flight_sample(
             tag, params, state, t, dt, y, xm, um[k], um[k - 1] if k else um[0], Am, Bm, C, Ad, Bd,
-            ref, xv if reads_ref else ref, limits, anti_windup, u, u_app, ym, e, scratch,
+            ref, xv if reads_ref else ref, limits, anti_windup, u, u_app, ym, e, scratch, saved,
         )  # fmt: skip
         ctrl_s += time.perf_counter() - c0
         rows["y"][k], rows["y_m"][k], rows["u"][k], rows["u_cmd"][k], rows["x"][k] = y, ym, u_app, u, xv

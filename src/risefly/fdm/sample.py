@@ -5,10 +5,13 @@ two plant steps: y_m = C x_m; the reference signals [x_m, x_m', x_m''] for the c
 read them; the controller kernel (:func:`risefly.controllers.dispatch.controller_step`); the
 command clipped to the actuator range; and the exact ZOH step x_m <- A_d x_m + B_d u_m(t_k).
 
-Anti-windup (``anti_windup`` true, the thesis' robust family only: every member starts its state
-with the robust layout [started, e0, int e, Pi] and its params with [mode, tanh_gain, D, K,
-Lambda, beta]): conditional integration. When channel i saturates and this sample's increments of
-int e and Pi pushed u_i further out, they are undone. The thesis' laws (3.16)-(3.17) have no
+Anti-windup (the thesis' robust family: every controller whose layouts have the fields ``D``
+(params), ``int_e`` and ``Pi`` (state), found by name, :func:`anti_windup_fields`): conditional
+integration. When channel i saturates and this sample's increments of int e and Pi pushed u_i
+further out, they are undone by restoring the values from before the sample. With K, Lambda,
+beta > 0 both increments have the sign of e_i and enter u_i with -d_i, so they push outwards
+exactly when -d_i e_i u_i > 0: the test needs no gain, so a law whose K(t), beta(t) live in its
+state (``robust_selftuning``) is undone exactly too. The thesis' laws (3.16)-(3.17) have no
 anti-windup because its simulations apply no limits; a real aircraft's throttle saturates, and
 without it the integrals wind up (measured on the c172p: throttle command 500 against a range
 of 0.31 and a 6.7 m/s airspeed overshoot).
@@ -16,14 +19,33 @@ of 0.31 and a 6.7 m/s airspeed overshoot).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from numba import njit
 
-from risefly.controllers.dispatch import FAST, controller_step
+from risefly.controllers.dispatch import controller_step
 from risefly.engine.kernel import _row, _row_at  # the engine's row products, inlined here too
+from risefly.jit import loop
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+def anti_windup_fields(ctrl: Any) -> np.ndarray:
+    """Offsets [D, int_e, Pi] of the controller's fields, or an empty array (no anti-windup)."""
+    names_p = {f.name for f in ctrl.param_layout.fields}
+    names_s = {f.name for f in ctrl.state_layout.fields}
+    if "D" not in names_p or not {"int_e", "Pi"} <= names_s:
+        return np.zeros(0, dtype=np.int64)
+    dims = ctrl.dims()
+    return np.array(
+        [
+            ctrl.param_layout.offset("D", dims),
+            ctrl.state_layout.offset("int_e", dims),
+            ctrl.state_layout.offset("Pi", dims),
+        ],
+        dtype=np.int64,
+    )
+
+
+@loop
 def flight_sample(
     tag,
     params,
@@ -48,11 +70,13 @@ def flight_sample(
     ym,
     e,
     nxt,
+    saved,
 ):
     """One sample, allocation-free.
 
     Fills ``ym``, ``e``, ``u`` (command) and ``u_app`` (applied), advances ``xm`` to t + dt (``nxt``
-    is scratch) and the controller ``state``.
+    is scratch) and the controller ``state``. ``anti_windup`` is :func:`anti_windup_fields`'s
+    offsets (empty: none); ``saved`` is scratch of 2 m.
     """
     m = y.shape[0]
     n = xm.shape[0]
@@ -69,22 +93,21 @@ def flight_sample(
             for j in range(q):
                 acc += Bm[i, j] * (um_k[j] - um_prev[j]) / dt
             ref[2 * n + i] = acc
+    aw = anti_windup.shape[0] == 3
+    if aw:
+        oi, op = anti_windup[1], anti_windup[2]
+        for i in range(m):
+            saved[i] = state[oi + i]
+            saved[m + i] = state[op + i]
     controller_step(tag, params, state, t, dt, e, y, ym, ref, xv, u)
     for i in range(m):
         u_app[i] = min(max(u[i], -limits[i]), limits[i])
-    if anti_windup:
-        kt = params[1]
+    if aw:
+        od = anti_windup[0]
         for i in range(m):
-            if u_app[i] != u[i]:
-                d = params[2 + i]
-                k = params[2 + m + i]
-                lam = params[2 + 2 * m + i]
-                beta = params[2 + 3 * m + i]
-                s = (1.0 * (e[i] > 0.0) - 1.0 * (e[i] < 0.0)) if params[0] == 0.0 else np.tanh(kt * e[i])
-                push = -d * (k * lam * dt * e[i] + dt * beta * s)  # this sample's effect on the next u_i
-                if push * u[i] > 0.0:
-                    state[1 + m + i] -= dt * e[i]
-                    state[1 + 2 * m + i] -= dt * beta * s
+            if u_app[i] != u[i] and -params[od + i] * e[i] * u[i] > 0.0:
+                state[oi + i] = saved[i]
+                state[op + i] = saved[m + i]
     for i in range(n):
         nxt[i] = _row(Ad, i, xm) + _row(Bd, i, um_k)
     for i in range(n):
