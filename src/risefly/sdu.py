@@ -90,8 +90,3 @@ def sdu_decomposition(
     U = np.triu(U)
     np.fill_diagonal(U, 1.0)
     return SDU(S, D, U)
-
-
-def sign_matrix(omega: object, **kwargs: object) -> np.ndarray:
-    """The diagonal of D in Omega = S D U: signs of successive leading-minor ratios (see module doc)."""
-    return sdu_decomposition(omega, **kwargs).D  # type: ignore[arg-type]

@@ -24,6 +24,7 @@ from risefly.controllers import registry
 from risefly.controllers.dispatch import kind_tag, step_once
 from risefly.controllers.layout import Layout
 from risefly.errors import InputError
+from risefly.sdu import sdu_decomposition
 from risefly.validation import as_vector, positive_scalar
 
 
@@ -115,8 +116,6 @@ class Controller(ABC):
         decomposition of CB (3.6), unless the table gives ``D``; subclasses that are allowed more
         (the known C, structure; an oracle's A, B) add it here.
         """
-        from risefly.sdu import sdu_decomposition
-
         spec = dict(spec)
         params = inspect.signature(cls.__init__).parameters
         if "D" in params and "D" not in spec:

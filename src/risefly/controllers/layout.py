@@ -215,6 +215,20 @@ class Layout:
         self._views = njit(nogil=True, inline="always")(namespace[f"{self.name}_views"])
         return self._views
 
+    def offsets_function(self) -> Any:
+        """An always-inlined compiled ``offsets(*dims)`` returning the tuple of field offsets."""
+        from numba import njit
+
+        if any(f.dim for f in self.fields):
+            raise ValueError(f"layout {self.name}: offsets need every size known from the arguments")
+        lines = [f"def {self.name}_offsets({', '.join(self.dims)}):", "    o = 0"]
+        for f in self.fields:
+            lines += [f"    o_{f.name} = o", f"    o += {f.size}"]
+        lines.append(f"    return ({''.join('o_' + f.name + ', ' for f in self.fields)})")
+        namespace: dict[str, Any] = {}
+        exec(compile("\n".join(lines), f"<layout {self.name} offsets>", "exec"), namespace)  # from the fields
+        return njit(nogil=True, inline="always")(namespace[f"{self.name}_offsets"])
+
     def describe(self) -> str:
         """One line per field: name, size, meaning (documentation, ``risefly export``)."""
         return "\n".join(f"{f.name:<12} [{f.size}] {f.doc}" for f in self.fields)

@@ -11,7 +11,7 @@ from risefly.actuators import ActuatorLimits
 from risefly.controllers.base import Controller
 from risefly.controllers.dispatch import kind_tag
 from risefly.disturbances import Disturbance
-from risefly.engine.kernel import run_loop
+from risefly.engine.kernel import RECORD_ROW, run_loop
 from risefly.errors import InputError
 from risefly.models.plant import Plant
 from risefly.record import SimulationRecord
@@ -71,14 +71,6 @@ class SimOptions:
         """Times at which the integrator reads u_m (see :func:`run_loop`)."""
         per = self.substeps if self.integrator == "euler" else 2 * self.substeps
         return np.arange(self.n_steps * per + 1) * (self.dt / per)
-
-
-def csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(indptr, indices, data) of a dense matrix, the form the kernel multiplies with."""
-    rows, cols = np.nonzero(M)
-    indptr = np.zeros(M.shape[0] + 1, dtype=np.int64)
-    np.cumsum(np.bincount(rows, minlength=M.shape[0]), out=indptr[1:])
-    return indptr, cols.astype(np.int64), np.ascontiguousarray(M[rows, cols], dtype=float)
 
 
 def check_loop(plant: Plant, controller: Controller, reference: ReferenceModel, x0: np.ndarray) -> np.ndarray:
@@ -167,55 +159,31 @@ def simulate(
         raise InputError(f"disturbance vector has {dist.vector.size} entries, plant has {plant.n} states")
     N = opt.n_steps + 1
     n, m = plant.n, plant.m
-    R = np.empty((N, 2 * n + 4 * m))  # [x, x_m, y, y_m, u, u_cmd] per row
-    # gust and limits are runtime flags, the disturbance a type-level option (see engine.kernel)
+    columns = RECORD_ROW.slices({"n": n, "m": m})
+    R = np.empty((N, RECORD_ROW.size({"n": n, "m": m})))
+    # gust and limits are runtime flags, the disturbance and the signals type-level options (engine.kernel)
     if opt.limits is None:
         limits = (False, np.full(m, np.inf), np.full(m, np.inf))
     else:
         limits = (True, opt.limits.saturation, opt.limits.rate)
-    gust = (cp.gust_vector, cp.gust_params)
+    nl = (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient)
+    plant_arg = (cp.A, cp.B, cp.C, nl, (cp.gust_vector, cp.gust_params), x0v)
     dist_arg = None if dist is None else (dist.vector, np.array([dist.start, dist.stop]))
-    xm_signals = np.empty(0) if controller.reads & {"x_m", "x"} else None  # type-level flag
-    params = controller.params()
-    args = (
-        cp.A,
-        cp.B,
-        cp.C,
-        reference.A_m,
-        reference.B_m,
-        (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient),
-        gust,
-        dist_arg,
-        um_table,
-        kind_tag(controller.kind),
-        params,
-    )
-    tail = (
-        xm_signals,
-        controller.reads_second_derivative,
-        limits,
-        opt.integrator == "rk4",
-        x0v,
-        reference.x_m0,
-        opt.dt,
-        int(opt.substeps),
-        opt.divergence_bound,
-    )
+    reference_arg = (reference.A_m, reference.B_m, um_table, reference.x_m0)
+    signals = np.empty(0) if controller.reads & {"x_m", "x"} else None
+    options_arg = (opt.integrator == "rk4", opt.dt, int(opt.substeps), opt.divergence_bound, limits)
+    tag, params, second = kind_tag(controller.kind), controller.params(), controller.reads_second_derivative
+
+    def call(cstate: np.ndarray, record: np.ndarray) -> tuple[int, int, int]:
+        return run_loop(plant_arg, dist_arg, reference_arg, (tag, params, cstate, second), signals, options_arg, record)
+
     # one-sample call first: loads the cached machine code so that simulate_s times the loop alone
-    run_loop(*args, controller.initial_state(), *tail, np.empty((1, R.shape[1])))
+    call(controller.initial_state(), np.empty((1, R.shape[1])))
     cstate = controller.initial_state()
     t0 = time.perf_counter()
-    count, status, index = run_loop(*args, cstate, *tail, R)
+    count, status, index = call(cstate, R)
     elapsed = time.perf_counter() - t0
     R = R[:count]
-    cu = 2 * n + 2 * m
-    series = {
-        "x": R[:, :n],
-        "x_m": R[:, n : 2 * n],
-        "y": R[:, 2 * n : 2 * n + m],
-        "y_m": R[:, 2 * n + m : cu],
-        "u": R[:, cu : cu + m],
-        "u_cmd": R[:, cu + m :],
-    }
+    series = {name: R[:, sl] for name, sl in columns.items()}
     meta = {"controller": controller.name, "controller_state": cstate}
     return build_record(plant, opt.dt, np.arange(count) * opt.dt, series, elapsed, meta, status, index)

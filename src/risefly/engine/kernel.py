@@ -19,7 +19,23 @@ import numpy as np
 from numba import njit
 
 from risefly.controllers.dispatch import controller_step
+from risefly.controllers.layout import Field, Layout
 from risefly.jit import FAST
+
+#: One row of the record, per sample t_k: the only definition of its columns.
+RECORD_ROW = Layout(
+    "record_row",
+    [
+        Field("x", "n", "plant state"),
+        Field("x_m", "n", "reference-model state"),
+        Field("y", "m", "measured output"),
+        Field("y_m", "m", "reference output"),
+        Field("u", "m", "applied input (after the actuator limits)"),
+        Field("u_cmd", "m", "commanded input (the controller's output)"),
+    ],
+    mutable=True,
+)
+_record_offsets = RECORD_ROW.offsets_function()
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
@@ -108,50 +124,40 @@ def _derivative(x, xm, d_g, u, row, t, plant, reference, dist, dx, dxm, given, x
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
-def run_loop(
-    A,
-    B,
-    C,
-    Am,
-    Bm,
-    nl,
-    gust,
-    dist,
-    um_table,
-    kind,
-    cparams,
-    cstate,
-    xm_signals,
-    second,
-    limits,
-    rk4,
-    x0,
-    xm0,
-    dt,
-    substeps,
-    bound,
-    R,
-):
-    """Run the closed loop for ``X.shape[0] - 1`` samples, filling the preallocated records.
+def run_loop(plant, dist, reference, controller, signals, options, R):
+    """Run the closed loop for ``R.shape[0] - 1`` samples, filling the preallocated record ``R``.
 
-    Row k of the record ``R`` is [x, x_m, y, y_m, u, u_cmd] at t_k = k dt: one buffer written
-    sequentially (separate record arrays share page offsets and stall on 4K aliasing).
-    ``xm_signals`` is None, or an array (a type-level flag; its contents are not used): then the
-    controller gets the reference signals [x_m, x_m', x_m''] (x_m'' = A_m x_m' + B_m u_m', u_m'
-    by backward difference of the samples, 0 at t = 0; computed only when ``second``, else left
-    0) and the plant state x (the robust controller reads neither).
-    ``limits`` is (enabled, saturation, rate), enabled a bool.
-    ``rk4`` False: Euler reads u_m at t_k + s h (``substeps`` rows of ``um_table`` per sample);
-    True: RK4 reads t_k + j h / 2 (``2 substeps`` rows per sample); h = dt / substeps.
+    Arguments are grouped as :func:`_derivative`'s:
+
+    - ``plant`` = (A, B, C, nl, gust, x0), ``nl`` = (state, of, function, coefficient) arrays,
+      ``gust`` = (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]);
+    - ``dist`` None or (vector, [start, stop]) (type-level: None is pruned at compile time);
+    - ``reference`` = (A_m, B_m, um_table, x_m0);
+    - ``controller`` = (kind tag, params, state, second): the state is copied into the work
+      buffer and back on return; ``second``: the kernel reads x_m'';
+    - ``signals`` None, or an array (a type-level flag; its contents are not used): then the
+      controller gets the reference signals [x_m, x_m', x_m''] (x_m'' = A_m x_m' + B_m u_m', u_m'
+      by backward difference of the samples, 0 at t = 0; computed only when ``second``, else left
+      0) and the plant state x (the robust controller reads neither);
+    - ``options`` = (rk4, dt, substeps, bound, limits), ``limits`` = (enabled, saturation, rate).
+      ``rk4`` False: Euler reads u_m at t_k + s h (``substeps`` rows of ``um_table`` per sample);
+      True: RK4 reads t_k + j h / 2 (``2 substeps`` rows per sample); h = dt / substeps.
+
+    Row k of ``R`` is :data:`RECORD_ROW` at t_k = k dt: one buffer written sequentially
+    (separate record arrays share page offsets and stall on 4K aliasing).
 
     Returns
     -------
     (count, status, signal) : samples recorded, status code, index of the offending signal.
     """
+    A, B, C, nl, gust, x0 = plant
+    Am, Bm, um_table, xm0 = reference
+    kind, cparams, cstate, second = controller
+    rk4, dt, substeps, bound, limits = options
     n = x0.shape[0]
     m = C.shape[0]
     n_steps = R.shape[0] - 1
-    cu = 2 * n + 2 * m
+    rx, rxm, ry, rym, ru, rucmd = _record_offsets(n, m)
     q = Bm.shape[1]
     # Everything the loop writes per sample lives in one work buffer (the controller state copied
     # in, and back out on return): separately allocated arrays land at heap offsets that differ
@@ -192,8 +198,8 @@ def run_loop(
     gust_on = gust[1][0] != 0.0
     lim_on, u_sat, u_rate = limits
     xm_dot = sig[n : 2 * n]
-    plant = (A, B, nl, gust, gust_on)
-    reference = (Am, Bm, um_table)
+    plant_f = (A, B, nl, gust, gust_on)
+    reference_f = (Am, Bm, um_table)
     hh = 0.5 * h
     for k in range(n_steps + 1):
         t = k * dt
@@ -201,7 +207,7 @@ def run_loop(
             y[i] = _row(C, i, x)
             ym[i] = _row(C, i, xm)
             e[i] = y[i] - ym[i]
-        if xm_signals is not None:
+        if signals is not None:
             r0 = k * per
             rp = (k - 1) * per if k > 0 else 0
             for i in range(n):
@@ -223,13 +229,13 @@ def run_loop(
             for i in range(m):
                 u[i] = ucmd[i]
         for i in range(n):
-            R[k, i] = x[i]
-            R[k, n + i] = xm[i]
+            R[k, rx + i] = x[i]
+            R[k, rxm + i] = xm[i]
         for i in range(m):
-            R[k, 2 * n + i] = y[i]
-            R[k, 2 * n + m + i] = ym[i]
-            R[k, cu + i] = u[i]
-            R[k, cu + m + i] = ucmd[i]
+            R[k, ry + i] = y[i]
+            R[k, rym + i] = ym[i]
+            R[k, ru + i] = u[i]
+            R[k, rucmd + i] = ucmd[i]
         for i in range(m):
             if not (abs(ucmd[i]) <= bound):
                 cstate[:] = cs
@@ -239,32 +245,34 @@ def run_loop(
         for s in range(substeps):
             ts = t + s * h
             # the first stage at (t_k, x_m(t_k)) is the x_m' just computed for the controller
-            reuse = xm_signals is not None and s == 0
+            reuse = signals is not None and s == 0
             if not rk4:
-                g1 = _derivative(x, xm, d_g, u, k * per + s, ts, plant, reference, dist, k1, m1, reuse, xm_dot)
+                g1 = _derivative(x, xm, d_g, u, k * per + s, ts, plant_f, reference_f, dist, k1, m1, reuse, xm_dot)
                 for i in range(n):
                     x[i] += h * k1[i]
                     xm[i] += h * m1[i]
                 d_g += h * g1
             else:
                 r = k * per + 2 * s
-                g1 = _derivative(x, xm, d_g, u, r, ts, plant, reference, dist, k1, m1, reuse, xm_dot)
+                g1 = _derivative(x, xm, d_g, u, r, ts, plant_f, reference_f, dist, k1, m1, reuse, xm_dot)
                 for i in range(n):
                     xt[i] = x[i] + hh * k1[i]
                     xmt[i] = xm[i] + hh * m1[i]
                 g2 = _derivative(
-                    xt, xmt, d_g + hh * g1, u, r + 1, ts + hh, plant, reference, dist, k2, m2, False, xm_dot
+                    xt, xmt, d_g + hh * g1, u, r + 1, ts + hh, plant_f, reference_f, dist, k2, m2, False, xm_dot
                 )
                 for i in range(n):
                     xt[i] = x[i] + hh * k2[i]
                     xmt[i] = xm[i] + hh * m2[i]
                 g3 = _derivative(
-                    xt, xmt, d_g + hh * g2, u, r + 1, ts + hh, plant, reference, dist, k3, m3, False, xm_dot
+                    xt, xmt, d_g + hh * g2, u, r + 1, ts + hh, plant_f, reference_f, dist, k3, m3, False, xm_dot
                 )
                 for i in range(n):
                     xt[i] = x[i] + h * k3[i]
                     xmt[i] = xm[i] + h * m3[i]
-                g4 = _derivative(xt, xmt, d_g + h * g3, u, r + 2, ts + h, plant, reference, dist, k4, m4, False, xm_dot)
+                g4 = _derivative(
+                    xt, xmt, d_g + h * g3, u, r + 2, ts + h, plant_f, reference_f, dist, k4, m4, False, xm_dot
+                )
                 for i in range(n):
                     x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
                     xm[i] += h / 6.0 * (m1[i] + 2.0 * m2[i] + 2.0 * m3[i] + m4[i])
