@@ -101,6 +101,7 @@ class Layout:
         #: Dimensions the caller gives (not stored in the vector), in order of first use.
         self.dims = tuple(external)
         self.tuple_type = collections.namedtuple(name, [f.name for f in self.fields])
+        self._code = {f.name: compile(f.size, "<size>", "eval") for f in self.fields}  # vetted by Field.names
         self._views: Any = None
 
     def extend(self, name: str, *fields: Field) -> Layout:
@@ -124,7 +125,7 @@ class Layout:
         return {f.name: self._size_of(f, env) for f in self.fields}
 
     def _size_of(self, f: Field, env: Mapping[str, int]) -> int:
-        n = int(eval(compile(f.size, "<size>", "eval"), {"__builtins__": {}}, dict(env)))  # vetted by Field.names
+        n = int(eval(self._code[f.name], {"__builtins__": {}}, dict(env)))
         if n < 0:
             raise ValueError(f"layout {self.name}: field {f.name} has negative size {n}")
         return n

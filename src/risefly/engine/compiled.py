@@ -12,6 +12,7 @@ from risefly.controllers.base import Controller
 from risefly.controllers.dispatch import kind_tag
 from risefly.disturbances import Disturbance
 from risefly.engine.kernel import RECORD_ROW, run_loop
+from risefly.engine.plant_arrays import plant_arrays
 from risefly.errors import InputError
 from risefly.models.plant import Plant
 from risefly.record import SimulationRecord
@@ -150,7 +151,7 @@ def simulate(
     """
     opt = options or SimOptions()
     x0v = check_loop(plant, controller, reference, x0)
-    cp = plant.compiled()
+    cp = plant_arrays(plant)
     um_table = reference.sample_inputs(opt.input_times())
     if opt.limits is not None and opt.limits.saturation.size != plant.m:
         raise InputError(f"actuator limits have {opt.limits.saturation.size} entries, plant has {plant.m} inputs")
