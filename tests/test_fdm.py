@@ -227,3 +227,31 @@ def test_cosine_gust_and_turbulence_disturb_the_flight(c172p_flight):
     assert compute_metrics(turb.record).rms_error["pitch_rate"] > 5.0 * calm
     with pytest.raises(InputError, match="turbulence"):
         Disturbances(turbulence="hurricane")
+
+
+def test_selftuning_under_throttle_saturation_matches_its_python_stepping(c172p_flight):
+    """The flight anti-windup reads the fields by name: exact for a law whose beta(t) lives in its state."""
+    from risefly.scenario import build_controller
+
+    g = c172p_flight.gains
+    spec = {**{k: g[k] for k in ("K", "beta", "Lambda", "sign_function", "tanh_gain")}, "name": "robust_selftuning"}
+    spec.update(gamma_K=1.0, gamma_beta=50.0, K_max=g["K"])
+    manoeuvre = {"velocity": {"type": "step", "amplitude": 15.0, "time": 1.0}}  # beyond the throttle's range
+    flight = fly("c172p", "robust", horizon=6.0, manoeuvre=manoeuvre, gains=spec)
+    rec = flight.record
+    thr = rec.inputs.index("throttle")
+    assert np.any(rec.u[:, thr] != rec.u_cmd[:, thr])  # the throttle saturated
+    ctrl = build_controller(spec, flight.linear)
+    ctrl.reset(rec.dt)
+    restored = 0
+    for k in range(rec.t.size):
+        before = ctrl.state_fields()
+        int_e, Pi = before.int_e.copy(), before.Pi.copy()
+        u = ctrl.step(rec.t[k], y=rec.y[k], y_m=rec.y_m[k])
+        np.testing.assert_allclose(u, rec.u_cmd[k], rtol=1e-12, atol=1e-12)
+        S, D, e = ctrl.state_fields(), ctrl.param_fields().D, rec.y[k] - rec.y_m[k]
+        for i in np.flatnonzero((rec.u[k] != rec.u_cmd[k]) & (-D * e * u > 0)):
+            S.int_e[i], S.Pi[i] = int_e[i], Pi[i]  # conditional integration, by field name (views)
+            restored += 1
+    assert restored > 0
+    assert not np.allclose(ctrl.state_fields().beta_t, spec["beta"])  # beta(t) moved away from beta_0
