@@ -11,8 +11,17 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 @pytest.fixture(scope="session")
 def thesis_tables():
+    """The thesis' published numbers as risefly ships them (studies/published.toml): no outside file."""
+    from risefly.studies.catalog import load_catalog
+
+    return load_catalog().published
+
+
+@pytest.fixture(scope="session")
+def shared_transcription():
+    """The project's independent transcription beside the repository (only to check the shipped copy)."""
     path = SHARED / "thesis_tables.toml"
-    if not path.exists():  # the transcription lives beside the repository; keep a copy-free fallback
+    if not path.exists():
         pytest.skip("shared/thesis_tables.toml not found beside the repository")
     with path.open("rb") as fh:
         return tomllib.load(fh)

@@ -50,8 +50,8 @@ def test_catalog_covers_every_thesis_figure():
     assert len(ids) == len(set(ids)), "a figure id is drawn twice"
 
 
-def test_shipped_published_numbers_match_the_transcription(thesis_tables):
-    assert load_catalog().published == thesis_tables
+def test_shipped_published_numbers_match_the_transcription(shared_transcription):
+    assert load_catalog().published == shared_transcription
 
 
 def test_only_selects_chapters_and_ids():
