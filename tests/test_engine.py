@@ -162,7 +162,7 @@ def test_user_callable_extra_f_runs_in_python_loop():
     plant = sc.plant.with_matrices()
     from dataclasses import replace
 
-    bumped = replace(plant, extra_f=lambda x, t: np.array([0.0, 5.0, 0.0, 0.0]), _compiled=[])
+    bumped = replace(plant, extra_f=lambda x, t: np.array([0.0, 5.0, 0.0, 0.0]))
     with pytest.raises(InputError, match="simulate_python"):
         simulate(bumped, sc.controller, sc.reference, sc.x0, sc.options)
     rec = simulate_python(bumped, sc.controller, sc.reference, sc.x0, sc.options)
