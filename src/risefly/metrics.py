@@ -75,6 +75,8 @@ def compute_metrics(
     -------
     Metrics
     """
+    if rec.stream is not None:
+        return _from_stream(rec, Q, R, ss_window)
     e, u = rec.e, rec.u
     if e.shape[0] == 0:
         raise InputError("the record is empty: nothing to measure")
@@ -98,6 +100,43 @@ def compute_metrics(
         std_input=per(rec.inputs, np.std(u, axis=0)),
         J=J,
         mse_mean=float(np.mean(e**2)),
+    )
+
+
+def _from_stream(rec: SimulationRecord, Q: object, R: object, ss_window: float) -> Metrics:
+    """The same metrics from the accumulators streamed in the loop (every sample, any record).
+
+    Sums in sample order (NumPy sums pairwise, so the two agree to rounding, about 1e-13
+    relative); standard deviations by Welford's update; J = dt/2 (tr(Q See) + tr(R Suu)) with
+    See, Suu the sums of e e^T, u u^T, so any weights apply afterwards; the steady-state window
+    from the ring of the last samples' |e|, selected exactly as the record's ``tail`` below.
+    """
+    st = rec.stream
+    N, dt = st["count"], st["dt"]
+    m = len(rec.outputs)
+    Qm = _weights(Q, m, "Q")
+    Rm = _weights(R, len(rec.inputs), "R")
+    t_last = (N - 1) * dt
+    ring_t, ring_e = st["ring_t"], st["ring_abs_e"]
+    tail = ring_t >= t_last - ss_window + 0.5 * dt
+    if not tail.any():
+        tail = ring_t == t_last
+
+    def per(names: tuple[str, ...], values: np.ndarray) -> dict[str, float]:
+        return {name: float(v) for name, v in zip(names, values, strict=True)}
+
+    See, Suu = st["See"].reshape(m, m), st["Suu"].reshape(m, m)
+    J = 0.5 * dt * float(np.sum(Qm * See) + np.sum(Rm * Suu))
+    return Metrics(
+        rms_error=per(rec.outputs, np.sqrt(st["e_sq"] / N)),
+        ss_error=per(rec.outputs, np.mean(ring_e[tail], axis=0)),
+        std_error=per(rec.outputs, np.sqrt(st["e_m2"] / N)),
+        mse=per(rec.outputs, st["e_sq"] / N),
+        rms_reference=per(rec.outputs, np.sqrt(st["ym_sq"] / N)),
+        rms_input=per(rec.inputs, np.sqrt(st["u_sq"] / N)),
+        std_input=per(rec.inputs, np.sqrt(st["u_m2"] / N)),
+        J=J,
+        mse_mean=float(np.mean(st["e_sq"] / N)),
     )
 
 

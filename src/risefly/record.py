@@ -52,6 +52,9 @@ class SimulationRecord:
     failure: str = ""
     simulate_s: float = 0.0
     meta: dict[str, Any] = field(default_factory=dict)
+    #: Metrics accumulated over every sample while the run went (a run that recorded only every
+    #: k-th sample, or none): :func:`risefly.metrics.compute_metrics` uses them when present.
+    stream: dict[str, Any] | None = None
 
     @property
     def e(self) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -11,9 +13,10 @@ from risefly.actuators import ActuatorLimits
 from risefly.controllers.base import Controller
 from risefly.controllers.dispatch import kind_tag
 from risefly.disturbances import Disturbance
-from risefly.engine.kernel import RECORD_ROW, run_loop
+from risefly.engine.kernel import RECORD_ROW, STREAM, run_loop
 from risefly.engine.plant_arrays import plant_arrays
 from risefly.errors import InputError
+from risefly.metrics import SS_WINDOW_S
 from risefly.models.plant import Plant
 from risefly.record import SimulationRecord
 from risefly.reference import ReferenceModel
@@ -42,6 +45,10 @@ class SimOptions:
         Additive disturbance on x'.
     divergence_bound : float
         |x_i| or |u_i| beyond this stops the run as diverged.
+    record_every : int
+        Record every k-th sample only (the metrics still see every sample, streamed in the loop).
+    record : bool
+        False: no time series at all, metrics only; memory then does not grow with the horizon.
     """
 
     horizon: float = 10.0
@@ -51,6 +58,8 @@ class SimOptions:
     limits: ActuatorLimits | None = None
     disturbance: Disturbance | None = None
     divergence_bound: float = 1e8
+    record_every: int = 1
+    record: bool = True
 
     def __post_init__(self) -> None:
         positive_scalar(self.horizon, "horizon")
@@ -60,18 +69,50 @@ class SimOptions:
             raise InputError(f"unknown integrator {self.integrator!r}; use one of {', '.join(INTEGRATORS)}")
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise InputError(f"substeps must be a positive integer, got {self.substeps!r}")
+        if int(self.record_every) != self.record_every or self.record_every < 1:
+            raise InputError(f"record_every must be a positive integer, got {self.record_every!r}")
         if self.dt > self.horizon:
             raise InputError(f"dt ({self.dt:g} s) is longer than the horizon ({self.horizon:g} s)")
+
+    @property
+    def streams(self) -> bool:
+        """Whether the metrics are accumulated in the loop (the record misses samples)."""
+        return not self.record or self.record_every > 1
 
     @property
     def n_steps(self) -> int:
         """Number of controller samples after t = 0."""
         return int(round(self.horizon / self.dt))
 
-    def input_times(self) -> np.ndarray:
-        """Times at which the integrator reads u_m (see :func:`run_loop`)."""
-        per = self.substeps if self.integrator == "euler" else 2 * self.substeps
-        return np.arange(self.n_steps * per + 1) * (self.dt / per)
+    @property
+    def rows_per_sample(self) -> int:
+        """Rows of the u_m table per controller sample (see :func:`run_loop`)."""
+        return self.substeps if self.integrator == "euler" else 2 * self.substeps
+
+    def input_times(self, first: int = 0, last: int | None = None) -> np.ndarray:
+        """Times of u_m table rows ``first..last`` (default all) at which the integrator reads u_m."""
+        per = self.rows_per_sample
+        stop = self.n_steps * per if last is None else last
+        return np.arange(first, stop + 1) * (self.dt / per)
+
+
+#: Samples per call of the compiled loop: bounds the u_m table whatever the horizon.
+CHUNK_SAMPLES = 1 << 16
+
+
+def record_fits(rows: int, columns: int) -> None:
+    """Refuse, before the run, a record that would not fit in the memory available now."""
+    need = rows * columns * 8
+    try:
+        with open("/proc/meminfo") as fh:
+            avail = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("MemAvailable:"))
+    except (OSError, StopIteration, ValueError):
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if need > 0.8 * avail:
+        raise InputError(
+            f"the record of {rows} samples x {columns} signals needs {need / 1e9:.3g} GB, more than the "
+            f"{avail / 1e9:.3g} GB available; record every k-th sample (--record-every) or none (metrics only)"
+        )
 
 
 def check_loop(plant: Plant, controller: Controller, reference: ReferenceModel, x0: np.ndarray) -> np.ndarray:
@@ -93,10 +134,12 @@ def build_record(
     meta: dict,
     status: int,
     index: int,
+    t_last: float | None = None,
 ) -> SimulationRecord:
     """Wrap sampled series (``x, x_m, y, y_m, u, u_cmd``) as a record; marks a divergence.
 
-    ``status`` and ``index`` are the loop's codes (0 finished, 1 a state, 2 an input diverged).
+    ``status`` and ``index`` are the loop's codes (0 finished, 1 a state, 2 an input diverged);
+    ``t_last`` the time of the last sample run (default: the last recorded one).
     """
     rec = SimulationRecord(
         t=t,
@@ -113,16 +156,17 @@ def build_record(
     )
     if status != 0:
         rec.status = "diverged"
-        rec.failure = failure_message(rec, status, index)
+        rec.failure = failure_message(rec, status, index, t_last)
     return rec
 
 
-def failure_message(record: SimulationRecord, status: int, index: int) -> str:
-    """One line saying when and where a run diverged."""
-    if status == 1:
-        t_fail = record.t[-1] + record.dt
-        return f"diverged at t = {t_fail:.4g} s: state {record.states[index]} became non-finite or exploded"
-    return f"diverged at t = {record.t[-1]:.4g} s: input {record.inputs[index]} became non-finite or exploded"
+def failure_message(record: SimulationRecord, status: int, index: int, t_last: float | None = None) -> str:
+    """One line saying when and where a run diverged (``t_last``: time of the last sample run)."""
+    t_k = record.t[-1] if t_last is None else t_last
+    if status == 1:  # the state after integrating from the last sample
+        step = record.dt if t_last is None else record.meta.get("sample_dt", record.dt)
+        return f"diverged at t = {t_k + step:.4g} s: state {record.states[index]} became non-finite or exploded"
+    return f"diverged at t = {t_k:.4g} s: input {record.inputs[index]} became non-finite or exploded"
 
 
 def simulate(
@@ -152,7 +196,6 @@ def simulate(
     opt = options or SimOptions()
     x0v = check_loop(plant, controller, reference, x0)
     cp = plant_arrays(plant)
-    um_table = reference.sample_inputs(opt.input_times())
     if opt.limits is not None and opt.limits.saturation.size != plant.m:
         raise InputError(f"actuator limits have {opt.limits.saturation.size} entries, plant has {plant.m} inputs")
     dist = opt.disturbance
@@ -160,31 +203,60 @@ def simulate(
         raise InputError(f"disturbance vector has {dist.vector.size} entries, plant has {plant.n} states")
     N = opt.n_steps + 1
     n, m = plant.n, plant.m
-    columns = RECORD_ROW.slices({"n": n, "m": m})
-    R = np.empty((N, RECORD_ROW.size({"n": n, "m": m})))
-    # gust and limits are runtime flags, the disturbance and the signals type-level options (engine.kernel)
+    dims = {"n": n, "m": m}
+    columns = RECORD_ROW.slices(dims)
+    every = int(opt.record_every)
+    rows = (N - 1) // every + 1 if opt.record else 0
+    record_fits(rows, RECORD_ROW.size(dims))
+    R = np.empty((rows, RECORD_ROW.size(dims)))
+    # gust and limits are runtime flags, the disturbance, signals and stream type-level options (engine.kernel)
     if opt.limits is None:
         limits = (False, np.full(m, np.inf), np.full(m, np.inf))
     else:
         limits = (True, opt.limits.saturation, opt.limits.rate)
     nl = (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient)
-    plant_arg = (cp.A, cp.B, cp.C, nl, (cp.gust_vector, cp.gust_params), x0v)
+    plant_arg = (cp.A, cp.B, cp.C, nl, (cp.gust_vector, cp.gust_params))
     dist_arg = None if dist is None else (dist.vector, np.array([dist.start, dist.stop]))
-    reference_arg = (reference.A_m, reference.B_m, um_table, reference.x_m0)
     signals = np.empty(0) if controller.reads & {"x_m", "x"} else None
-    options_arg = (opt.integrator == "rk4", opt.dt, int(opt.substeps), opt.divergence_bound, limits)
     tag, params, second = kind_tag(controller.kind), controller.params(), controller.reads_second_derivative
+    per = opt.rows_per_sample
+    ring = int(math.ceil(SS_WINDOW_S / opt.dt)) + 2  # the steady-state window's samples, and a margin
 
-    def call(cstate: np.ndarray, record: np.ndarray) -> tuple[int, int, int]:
-        return run_loop(plant_arg, dist_arg, reference_arg, (tag, params, cstate, second), signals, options_arg, record)
+    def new_stream() -> tuple | None:
+        if not opt.streams:
+            return None
+        return (np.zeros(STREAM.size({"m": m})), np.full(ring, -np.inf), np.zeros((ring, m)), opt.dt)
+
+    def run(cstate, record, stream, carry, k0, k1):
+        base = max(k0 - 1, 0) * per  # the previous sample's row too (u_m' by backward difference)
+        top = min((k1 + 1) * per, opt.n_steps * per)
+        um = reference.sample_inputs(opt.input_times(base, top))
+        options_arg = (opt.integrator == "rk4", opt.dt, int(opt.substeps), opt.divergence_bound, limits,
+                       (k0, k1, N - 1, base, every))  # fmt: skip
+        return run_loop(plant_arg, dist_arg, (reference.A_m, reference.B_m, um), (tag, params, cstate, second),
+                        signals, options_arg, record, stream, carry)  # fmt: skip
+
+    def new_carry() -> np.ndarray:
+        return np.concatenate((x0v, reference.x_m0, np.zeros(m), [0.0]))
 
     # one-sample call first: loads the cached machine code so that simulate_s times the loop alone
-    call(controller.initial_state(), np.empty((1, R.shape[1])))
-    cstate = controller.initial_state()
+    run(controller.initial_state(), R[:0], new_stream(), new_carry(), 0, 0)
+    cstate, stream, carry = controller.initial_state(), new_stream(), new_carry()
     t0 = time.perf_counter()
-    count, status, index = call(cstate, R)
+    k0, count, status, index = 0, 0, 0, -1
+    while k0 < N and status == 0:
+        k1 = min(k0 + CHUNK_SAMPLES, N) - 1
+        count, status, index = run(cstate, R, stream, carry, k0, k1)
+        k0 = k1 + 1
     elapsed = time.perf_counter() - t0
-    R = R[:count]
+    kept = (count - 1) // every + 1 if opt.record else 0
+    R = R[:kept]
     series = {name: R[:, sl] for name, sl in columns.items()}
-    meta = {"controller": controller.name, "controller_state": cstate}
-    return build_record(plant, opt.dt, np.arange(count) * opt.dt, series, elapsed, meta, status, index)
+    meta = {"controller": controller.name, "controller_state": cstate, "sample_dt": opt.dt, "samples": count}
+    rec = build_record(plant, opt.dt * every, np.arange(kept) * (opt.dt * every), series, elapsed, meta, status,
+                       index, t_last=(count - 1) * opt.dt)  # fmt: skip
+    if stream is not None:
+        acc, ring_t, ring_e, _ = stream
+        rec.stream = {"count": count, "dt": opt.dt, **STREAM.unpack(acc, {"m": m})._asdict(),
+                      "ring_t": ring_t, "ring_abs_e": ring_e}  # fmt: skip
+    return rec

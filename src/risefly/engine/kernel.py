@@ -20,7 +20,7 @@ from numba import njit
 
 from risefly.controllers.dispatch import controller_step
 from risefly.controllers.layout import Field, Layout
-from risefly.jit import FAST
+from risefly.jit import FAST, kernel
 
 #: One row of the record, per sample t_k: the only definition of its columns.
 RECORD_ROW = Layout(
@@ -123,41 +123,99 @@ def _derivative(x, xm, d_g, u, row, t, plant, reference, dist, dx, dxm, given, x
     return ddg
 
 
+#: Magnitude below which x and x_m are flushed to zero after each sample (far above the subnormal
+#: range 2.2e-308, so no product with a gain becomes subnormal either; physically zero).
+TINY = 1e-280
+
+#: Streaming accumulators per run (:func:`run_loop`'s ``stream``), in units of m (outputs = inputs).
+STREAM = Layout(
+    "stream",
+    [
+        Field("e_mean", "m", "running mean of e (Welford)"),
+        Field("e_m2", "m", "running sum of squared deviations of e (Welford)"),
+        Field("e_sq", "m", "sum of e^2"),
+        Field("ym_sq", "m", "sum of y_m^2"),
+        Field("u_mean", "m", "running mean of u (Welford)"),
+        Field("u_m2", "m", "running sum of squared deviations of u (Welford)"),
+        Field("u_sq", "m", "sum of u^2"),
+        Field("See", "m*m", "sum of e e^T (J for any Q afterwards)"),
+        Field("Suu", "m*m", "sum of u u^T (J for any R afterwards)"),
+    ],
+    mutable=True,
+)
+_stream_views = STREAM.views_function()
+
+
+@kernel
+def _accumulate(stream, k, e, ym, u):
+    """Add sample k to the streaming metrics: ``stream`` = (acc, ring_t, ring_abs_e, dt)."""
+    acc, ring_t, ring_e, dt = stream
+    m = e.shape[0]
+    S = _stream_views(acc, m)
+    inv = 1.0 / (k + 1.0)
+    for i in range(m):
+        ei = e[i]
+        d = ei - S.e_mean[i]
+        S.e_mean[i] += d * inv
+        S.e_m2[i] += d * (ei - S.e_mean[i])
+        S.e_sq[i] += ei * ei
+        S.ym_sq[i] += ym[i] * ym[i]
+        ui = u[i]
+        d = ui - S.u_mean[i]
+        S.u_mean[i] += d * inv
+        S.u_m2[i] += d * (ui - S.u_mean[i])
+        S.u_sq[i] += ui * ui
+        for j in range(m):
+            S.See[i * m + j] += ei * e[j]
+            S.Suu[i * m + j] += ui * u[j]
+    slot = k % ring_t.shape[0]
+    ring_t[slot] = k * dt
+    for i in range(m):
+        ring_e[slot, i] = abs(e[i])
+
+
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
-def run_loop(plant, dist, reference, controller, signals, options, R):
-    """Run the closed loop for ``R.shape[0] - 1`` samples, filling the preallocated record ``R``.
+def run_loop(plant, dist, reference, controller, signals, options, R, stream, carry):
+    """Run samples k0..k1 of the closed loop, recording into ``R`` and/or streaming metrics.
 
     Arguments are grouped as :func:`_derivative`'s:
 
-    - ``plant`` = (A, B, C, nl, gust, x0), ``nl`` = (state, of, function, coefficient) arrays,
+    - ``plant`` = (A, B, C, nl, gust), ``nl`` = (state, of, function, coefficient) arrays,
       ``gust`` = (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]);
     - ``dist`` None or (vector, [start, stop]) (type-level: None is pruned at compile time);
-    - ``reference`` = (A_m, B_m, um_table, x_m0);
+    - ``reference`` = (A_m, B_m, um_table): u_m on the integration grid from global row ``base``;
     - ``controller`` = (kind tag, params, state, second): the state is copied into the work
       buffer and back on return; ``second``: the kernel reads x_m'';
     - ``signals`` None, or an array (a type-level flag; its contents are not used): then the
       controller gets the reference signals [x_m, x_m', x_m''] (x_m'' = A_m x_m' + B_m u_m', u_m'
       by backward difference of the samples, 0 at t = 0; computed only when ``second``, else left
       0) and the plant state x (the robust controller reads neither);
-    - ``options`` = (rk4, dt, substeps, bound, limits), ``limits`` = (enabled, saturation, rate).
+    - ``options`` = (rk4, dt, substeps, bound, limits, span), ``limits`` = (enabled, saturation,
+      rate), ``span`` = (k0, k1, k_last, base, every): run samples k0..k1 of a run whose last
+      sample is k_last, u_m row r at ``um_table[r - base]``, record every ``every``-th sample.
       ``rk4`` False: Euler reads u_m at t_k + s h (``substeps`` rows of ``um_table`` per sample);
-      True: RK4 reads t_k + j h / 2 (``2 substeps`` rows per sample); h = dt / substeps.
-
-    Row k of ``R`` is :data:`RECORD_ROW` at t_k = k dt: one buffer written sequentially
-    (separate record arrays share page offsets and stall on 4K aliasing).
+      True: RK4 reads t_k + j h / 2 (``2 substeps`` rows per sample); h = dt / substeps;
+    - ``R`` the record: row k // every is :data:`RECORD_ROW` at t_k = k dt for k a multiple of
+      ``every`` (one buffer written sequentially: separate record arrays share page offsets and
+      stall on 4K aliasing); no rows, no record;
+    - ``stream`` None (type-level) or (acc, ring_t, ring_abs_e, dt): :data:`STREAM` accumulators
+      and the ring of the last samples' |e| for the steady-state window (:func:`_accumulate`);
+    - ``carry`` = [x (n), x_m (n), u (m), d_g]: the loop's state, read at k0, written on return,
+      so that a long run goes in chunks (u_m table and memory bounded) with the same bits.
 
     Returns
     -------
-    (count, status, signal) : samples recorded, status code, index of the offending signal.
+    (count, status, signal) : samples run so far (k + 1), status code, index of the offending signal.
     """
-    A, B, C, nl, gust, x0 = plant
-    Am, Bm, um_table, xm0 = reference
+    A, B, C, nl, gust = plant
+    Am, Bm, um_table = reference
     kind, cparams, cstate, second = controller
-    rk4, dt, substeps, bound, limits = options
-    n = x0.shape[0]
+    rk4, dt, substeps, bound, limits, span = options
+    k0, k1, k_last, base, every = span
     m = C.shape[0]
-    n_steps = R.shape[0] - 1
+    n = A.shape[0]
     rx, rxm, ry, rym, ru, rucmd = _record_offsets(n, m)
+    recording = R.shape[0] > 0
     q = Bm.shape[1]
     # Everything the loop writes per sample lives in one work buffer (the controller state copied
     # in, and back out on return): separately allocated arrays land at heap offsets that differ
@@ -171,7 +229,7 @@ def run_loop(plant, dist, reference, controller, signals, options, R):
     xm, o = _take(W, o, n)
     xt, o = _take(W, o, n)
     xmt, o = _take(W, o, n)
-    k1, o = _take(W, o, n)
+    k1_, o = _take(W, o, n)
     k2, o = _take(W, o, n)
     k3, o = _take(W, o, n)
     k4, o = _take(W, o, n)
@@ -187,10 +245,11 @@ def run_loop(plant, dist, reference, controller, signals, options, R):
     ucmd, o = _take(W, o, m)
     um_dot, o = _take(W, o, q)
     cs, o = _take(W, o, ns)
-    x[:] = x0
-    xm[:] = xm0
+    x[:] = carry[:n]
+    xm[:] = carry[n : 2 * n]
+    u[:] = carry[2 * n : 2 * n + m]
+    d_g = carry[2 * n + m]
     cs[:] = cstate
-    d_g = 0.0
     nothing = np.empty(0)
     inv_dt = 1.0 / dt
     h = dt / substeps
@@ -199,17 +258,19 @@ def run_loop(plant, dist, reference, controller, signals, options, R):
     lim_on, u_sat, u_rate = limits
     xm_dot = sig[n : 2 * n]
     plant_f = (A, B, nl, gust, gust_on)
-    reference_f = (Am, Bm, um_table)
     hh = 0.5 * h
-    for k in range(n_steps + 1):
+    status = 0
+    signal = -1
+    k = k0
+    while k <= k1:
         t = k * dt
         for i in range(m):
             y[i] = _row(C, i, x)
             ym[i] = _row(C, i, xm)
             e[i] = y[i] - ym[i]
         if signals is not None:
-            r0 = k * per
-            rp = (k - 1) * per if k > 0 else 0
+            r0 = k * per - base
+            rp = (k - 1) * per - base if k > 0 else r0
             for i in range(n):
                 sig[i] = xm[i]
                 sig[n + i] = _row(Am, i, xm) + _row_of(Bm, i, um_table, r0)
@@ -228,35 +289,40 @@ def run_loop(plant, dist, reference, controller, signals, options, R):
         else:
             for i in range(m):
                 u[i] = ucmd[i]
-        for i in range(n):
-            R[k, rx + i] = x[i]
-            R[k, rxm + i] = xm[i]
+        if recording and k % every == 0:
+            row = k // every
+            for i in range(n):
+                R[row, rx + i] = x[i]
+                R[row, rxm + i] = xm[i]
+            for i in range(m):
+                R[row, ry + i] = y[i]
+                R[row, rym + i] = ym[i]
+                R[row, ru + i] = u[i]
+                R[row, rucmd + i] = ucmd[i]
+        if stream is not None:
+            _accumulate(stream, k, e, ym, u)
         for i in range(m):
-            R[k, ry + i] = y[i]
-            R[k, rym + i] = ym[i]
-            R[k, ru + i] = u[i]
-            R[k, rucmd + i] = ucmd[i]
-        for i in range(m):
-            if not (abs(ucmd[i]) <= bound):
-                cstate[:] = cs
-                return k + 1, 2, i
-        if k == n_steps:
+            if status == 0 and not (abs(ucmd[i]) <= bound):
+                status, signal = 2, i
+        if status != 0 or k == k_last:
             break
+        reference_f = (Am, Bm, um_table)
         for s in range(substeps):
             ts = t + s * h
             # the first stage at (t_k, x_m(t_k)) is the x_m' just computed for the controller
             reuse = signals is not None and s == 0
             if not rk4:
-                g1 = _derivative(x, xm, d_g, u, k * per + s, ts, plant_f, reference_f, dist, k1, m1, reuse, xm_dot)
+                r = k * per + s - base
+                g1 = _derivative(x, xm, d_g, u, r, ts, plant_f, reference_f, dist, k1_, m1, reuse, xm_dot)
                 for i in range(n):
-                    x[i] += h * k1[i]
+                    x[i] += h * k1_[i]
                     xm[i] += h * m1[i]
                 d_g += h * g1
             else:
-                r = k * per + 2 * s
-                g1 = _derivative(x, xm, d_g, u, r, ts, plant_f, reference_f, dist, k1, m1, reuse, xm_dot)
+                r = k * per + 2 * s - base
+                g1 = _derivative(x, xm, d_g, u, r, ts, plant_f, reference_f, dist, k1_, m1, reuse, xm_dot)
                 for i in range(n):
-                    xt[i] = x[i] + hh * k1[i]
+                    xt[i] = x[i] + hh * k1_[i]
                     xmt[i] = xm[i] + hh * m1[i]
                 g2 = _derivative(
                     xt, xmt, d_g + hh * g1, u, r + 1, ts + hh, plant_f, reference_f, dist, k2, m2, False, xm_dot
@@ -274,12 +340,23 @@ def run_loop(plant, dist, reference, controller, signals, options, R):
                     xt, xmt, d_g + h * g3, u, r + 2, ts + h, plant_f, reference_f, dist, k4, m4, False, xm_dot
                 )
                 for i in range(n):
-                    x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                    x[i] += h / 6.0 * (k1_[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
                     xm[i] += h / 6.0 * (m1[i] + 2.0 * m2[i] + 2.0 * m3[i] + m4[i])
                 d_g += h / 6.0 * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
         for i in range(n):
-            if not (abs(x[i]) <= bound):
-                cstate[:] = cs
-                return k + 1, 1, i
+            # flush to zero what would become subnormal: a stable reference state with no
+            # command decays into subnormals within ~100 s, and subnormal arithmetic is ~100x
+            # slower on x86 (measured: a 1000 s Osprey run cost 3x per simulated second of a 10 s run)
+            x[i] = 0.0 if abs(x[i]) < TINY else x[i]
+            xm[i] = 0.0 if abs(xm[i]) < TINY else xm[i]
+            if status == 0 and not (abs(x[i]) <= bound):
+                status, signal = 1, i
+        if status != 0:
+            break
+        k += 1
+    carry[:n] = x
+    carry[n : 2 * n] = xm
+    carry[2 * n : 2 * n + m] = u
+    carry[2 * n + m] = d_g
     cstate[:] = cs
-    return n_steps + 1, 0, -1
+    return min(k, k1) + 1, status, signal
