@@ -1,0 +1,54 @@
+"""``risefly reproduce``: every study of the thesis, the report written beside its numbers."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``reproduce`` and its flags."""
+    rep = subparsers.add_parser("reproduce", help="run every study of the thesis; write a report beside its numbers")
+    rep.add_argument("--out", default="risefly-report", help="report directory (default: risefly-report)")
+    rep.add_argument("--only", help="comma-separated chapters (3..7, beyond) or study ids (see --list)")
+    rep.add_argument("--quick", action="store_true", help="smoke test: 20 robustness draws, low-resolution figures")
+    rep.add_argument("--list", action="store_true", help="list the studies and exit")
+    rep.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
+    rep.add_argument("--json", action="store_true", help="print one JSON object (report path, counts)")
+    return rep
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``risefly reproduce``: every study of Chapters 3-7 (or ``--only``), report in ``--out``."""
+    from risefly.report import reproduce
+    from risefly.studies import load_catalog
+
+    if args.list:
+        catalog = load_catalog()
+        for s in catalog.studies:
+            print(f"{s.id:<30} chapter {s.chapter:<7} {s.kind:<15} {s.title}")
+        return 0
+    outcome = reproduce(args.out, args.only, args.quick, progress=not args.no_progress)
+    c = outcome.summary["counts"]
+    if args.json:
+        print(json.dumps({"report": str(outcome.path), "complete": outcome.complete, "counts": c}))
+    else:
+        slow = c["slowest_study"]
+        lines = [
+            "",
+            f"{c['within_10pct']} of {c['reproduced_cells']} reproduced table cells within 10 % of the thesis "
+            f"({c['beyond_10pct']} beyond, each with its reason); {c['hardware_cells']} hardware cells shown "
+            "beside simulated experiments",
+            f"{c['simulations']} simulations, {c['figures']} figures; slowest study: "
+            + (f"{slow['id']} ({slow['seconds']:.1f} s)" if slow else "-"),
+            f"total {outcome.summary['total_s']:.1f} s; report: {outcome.path / 'index.html'}",
+        ]
+        if c["failed_studies"]:
+            lines.append(f"FAILED studies (see the report): {', '.join(c['failed_studies'])}")
+        print("\n".join(lines))
+    if not outcome.complete:
+        sys.stderr.write(f"risefly: interrupted: the partial report is in {outcome.path} (marked incomplete)\n")
+        return 130
+    return 1 if c["failed_studies"] else 0

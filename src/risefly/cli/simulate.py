@@ -1,0 +1,92 @@
+"""``risefly simulate [SCENARIO] [flags]``: one closed-loop simulation, its metrics as a table or JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+from risefly.cli.common import metrics_table, overrides, signals_payload, writable
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``simulate`` and its flags."""
+    sim = subparsers.add_parser("simulate", help="run one closed-loop simulation and print its metrics")
+    sim.add_argument(
+        "scenario",
+        nargs="?",
+        default=None,
+        help="shipped scenario name (osprey, twin_rotor, osprey_high_disturbance) or a TOML file",
+    )
+    sim.add_argument("--plant", help="built-in plant (osprey, twin_rotor) or a plant TOML file")
+    sim.add_argument(
+        "--controller",
+        help="robust, robust_optimal, robust_adaptive, nn_robust, mackunis2009, pid, lqr, robust_selftuning",
+    )
+    sim.add_argument("--x0", help="initial state, comma-separated, one value per state")
+    sim.add_argument("--horizon", type=float, help="final time [s]")
+    sim.add_argument("--dt", type=float, help="controller sample time [s]")
+    sim.add_argument("--integrator", choices=["euler", "rk4"], help="plant integration method")
+    sim.add_argument("--substeps", type=int, help="integration steps per sample")
+    sim.add_argument(
+        "--gain",
+        action="append",
+        metavar="NAME=V[,V...]",
+        help="gain override, e.g. --gain K=100 --gain beta=20,20,20,20 (repeatable)",
+    )
+    sim.add_argument("--sign", choices=["sgn", "tanh"], help="Sgn(e) or tanh(k e) in the RISE term")
+    sim.add_argument("--limits", action="store_true", help="apply the actuator limits (Table 3.1 / 3.4)")
+    sim.add_argument("--no-gust", action="store_true", help="remove the 1-cos gust of (2.9)")
+    sim.add_argument("--out", help="directory for time series (.npz, .csv, .mat), metrics.json and figures")
+    sim.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of the table")
+    return sim
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``risefly simulate``."""
+    t_start = time.perf_counter()
+    from risefly.engine import simulate
+    from risefly.metrics import compute_metrics
+    from risefly.scenario import load_scenario
+
+    sc = load_scenario(args.scenario, overrides(args))
+    if args.out:
+        out = writable(args.out)
+    rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
+    metrics = compute_metrics(rec, sc.Q, sc.R) if rec.t.size else None
+    payload: dict[str, Any] = {
+        "scenario": sc.name,
+        "plant": sc.plant.name,
+        "controller": sc.controller.name,
+        **signals_payload(rec),
+        "gains": sc.controller.gains(),
+        "horizon": sc.options.horizon,
+        "dt": sc.options.dt,
+        "integrator": sc.options.integrator,
+        "limits": sc.options.limits is not None,
+        "metrics": metrics.as_dict() if metrics else {},
+        "timing": {"simulate_s": rec.simulate_s},
+    }
+    if rec.failure:
+        payload["failure"] = rec.failure
+    if args.out:
+        from risefly.plotting import plot_record
+
+        rec.save(out)
+        plot_record(rec, out / "figures", f"{sc.name} ({sc.controller.name})")
+        (out / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n")
+    payload["timing"]["total_s"] = time.perf_counter() - t_start
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        print(metrics_table(payload))
+        if args.out:
+            print(f"wrote {out}/timeseries.{{npz,csv,mat}}, metrics.json, figures/*.png")
+    if not rec.ok:
+        sys.stderr.write(
+            f"risefly: {rec.failure}" + (f" (record up to then written to {out})" if args.out else "") + "\n"
+        )
+        return 1
+    return 0
