@@ -1,10 +1,11 @@
+import json
 import tomllib
 
 import numpy as np
 import pytest
 
 from risefly.cli import main
-from risefly.errors import DivergedError
+from risefly.errors import DivergedError, InputError
 from risefly.scenario import load_scenario
 from risefly.tuning import to_toml, tune_gains
 
@@ -75,3 +76,58 @@ def test_every_controller_runs_from_the_cli(capsys, name):
 def test_toml_writer_escapes_strings():
     data = {"description": 'a "quoted" path C:\\temp\tand a tab, ünïcode', "controller": {"name": "robust"}}
     assert tomllib.loads(to_toml(data)) == data
+
+
+_ODD_PLANT = """
+name = "odd names"
+states = ['pitch "q" rate', "roll rate"]
+inputs = ["elevator 'e'", 'aileron "a" = 1']
+outputs = ['pitch "q" rate', "roll rate [deg/s]"]
+A = [[-1.0, 0.2], [0.1, -2.0]]
+B = [[2.0, 0.1], [0.0, 1.5]]
+C = [[1.0, 0.0], [0.0, 1.0]]
+"""
+
+_ODD_SCENARIO = """
+name = "odd"
+plant = "plant.toml"
+horizon = 3.0
+[x0]
+'pitch "q" rate' = 0.5
+"roll rate" = -0.2
+[reference]
+commands = [{ type = "sine", amplitude = 1.0, omega = 1.0 }, { type = "step", amplitude = 0.5 }]
+[controller]
+name = "robust"
+K = 10.0
+beta = 2.0
+Lambda = 2.0
+[limits]
+apply = true
+"elevator 'e'" = { saturation = 50.0 }
+'aileron "a" = 1' = { saturation = 50.0, rate = 1000.0 }
+"""
+
+
+def test_cli_tune_out_with_spaces_and_quotes_in_names_reads_back(tmp_path, capsys):
+    # names with spaces, quotes and '=' are table keys in the written scenario (x0, limits): they must be quoted
+    (tmp_path / "plant.toml").write_text(_ODD_PLANT)
+    (tmp_path / "odd.toml").write_text(_ODD_SCENARIO)
+    out = tmp_path / "tuned.toml"
+    assert main(["tune", str(tmp_path / "odd.toml"), "--out", str(out), "--json"]) == 0
+    tuned = json.loads(capsys.readouterr().out)["tuned_gains"]
+    data = tomllib.loads(out.read_text())
+    assert data["x0"] == {'pitch "q" rate': 0.5, "roll rate": -0.2}
+    assert set(data["limits"]) == {"apply", "elevator 'e'", 'aileron "a" = 1'}
+    assert data["controller"]["K"] == tuned["K"] and data["controller"]["beta"] == tuned["beta"]
+    sc = load_scenario(out)
+    assert sc.plant.inputs == ("elevator 'e'", 'aileron "a" = 1') and sc.x0.tolist() == [0.5, -0.2]
+    assert main(["simulate", str(out), "--json"]) == 0
+    assert '"status": "ok"' in capsys.readouterr().out
+
+
+def test_toml_writer_takes_numpy_values_and_refuses_none():
+    data = {"x0": np.array([1.0, 2.0]), "dt": np.float64(0.001), "substeps": np.int64(2), "limits": {"apply": True}}
+    assert tomllib.loads(to_toml(data)) == {"x0": [1.0, 2.0], "dt": 0.001, "substeps": 2, "limits": {"apply": True}}
+    with pytest.raises(InputError, match="controller.K = None"):
+        to_toml({"controller": {"K": None}})

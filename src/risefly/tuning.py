@@ -6,13 +6,13 @@ are written back into a scenario file by :func:`write_scenario`.
 
 from __future__ import annotations
 
-import json
-import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
 from risefly.controllers import RobustController, SelfTuningRobustController
 from risefly.engine import simulate
@@ -113,33 +113,31 @@ def tune_gains(
     )
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        f = float(v)
-        if math.isinf(f):
-            return "inf" if f > 0 else "-inf"
-        return repr(v) if isinstance(v, int) else repr(f)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)  # JSON string escapes are valid TOML basic strings
+def _plain(v: Any, where: str) -> Any:
+    """``v`` with numpy arrays and scalars as Python lists and numbers (what ``tomli_w`` writes)."""
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x, f"{where}.{k}" if where else str(k)) for k, x in v.items()}
     if isinstance(v, np.ndarray):
-        return _toml_value(v.tolist())
+        return _plain(v.tolist(), where)
     if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise InputError(f"cannot write {type(v).__name__} to TOML")
+        return [_plain(x, where) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    if v is None:  # TOML has no null
+        raise InputError(f"cannot write {where} = None to TOML: give it a value or leave the key out")
+    return v
 
 
-def to_toml(data: dict[str, Any], prefix: str = "") -> str:
-    """Serialise scenario data (tables, arrays, numbers, strings, booleans) as TOML."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for k, v in data.items():
-        if isinstance(v, dict):
-            name = f"{prefix}{k}"
-            lines += ["", f"[{name}]", to_toml(v, f"{name}.")]
-    return "\n".join(line for line in lines if line is not None).strip() + "\n"
+def to_toml(data: Mapping[str, Any]) -> str:
+    """Serialise scenario data (tables, arrays, numbers, strings, booleans) as TOML.
+
+    Keys are quoted where TOML needs it (names with spaces or quotes), so the file reads back
+    with :mod:`tomllib` to the same data.
+    """
+    try:
+        return tomli_w.dumps(_plain(data, ""))
+    except TypeError as exc:  # a value of a type TOML cannot hold
+        raise InputError(f"cannot write the scenario to TOML: {exc}") from None
 
 
 def write_scenario(data: dict[str, Any], path: str | Path) -> Path:
