@@ -6,7 +6,7 @@ robustness scores) in the thesis' style: reference dashed, actual solid, time in
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +14,7 @@ import numpy as np
 
 from risefly.plotting import pyplot
 from risefly.record import SimulationRecord
+from risefly.studies.results import FigureResult
 
 _COLORS = ("C0", "C1", "C2", "C3", "C4", "C5", "C6")
 
@@ -187,3 +188,34 @@ def draw(spec: dict[str, Any], data: dict[str, Any], path: Path, dpi: int = 90) 
     fig.savefig(path, dpi=dpi)
     pyplot().close(fig)
     return path
+
+
+def draw_figures(
+    specs: Sequence[dict[str, Any]], data: dict[str, Any], directory: Path, quick: bool = False
+) -> list[FigureResult]:
+    """Draw a study's figures from the data its run returned, into ``directory / "figures"``.
+
+    Parameters
+    ----------
+    specs : list of dict
+        The study's ``figures`` (``thesis_studies.toml``).
+    data : dict
+        The data :func:`risefly.studies.runners.run_study` returned with the result.
+    directory : Path
+        The report directory being written.
+    quick : bool
+        Smoke-test mode: a lower resolution.
+
+    Returns
+    -------
+    list of FigureResult
+        Paths relative to ``directory``.
+    """
+    figdir = directory / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    out = []
+    for fig in specs:
+        name = f"fig_{fig['id'].replace('.', '_')}.png"
+        draw(fig, data, figdir / name, dpi=60 if quick else 90)
+        out.append(FigureResult(str(fig["id"]), f"figures/{name}", str(fig.get("caption", ""))))
+    return out

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from risefly.errors import InputError, RiseflyError
+from risefly.report.figures import draw_figures
 from risefly.report.html import write_report
 from risefly.studies.catalog import load_catalog
 from risefly.studies.results import StudyResult
@@ -119,7 +120,9 @@ def reproduce(
             t0 = time.perf_counter()
             with _progress(study.simulations(quick), study.id, progress, stream) as bar:
                 try:
-                    result = run_study(study, catalog, build, bar.update, quick)
+                    result, data = run_study(study, catalog, bar.update, quick)
+                    result.figures = draw_figures(study.figures, data, build, quick)
+                    del data  # the records are drawn: keep only the tables
                 except (RiseflyError, ValueError, ArithmeticError) as exc:  # the rest of the report still runs
                     result = StudyResult(study.id, study.chapter, study.title, error=f"{type(exc).__name__}: {exc}")
             result.seconds = time.perf_counter() - t0

@@ -1,8 +1,9 @@
-"""Run one study of the catalogue: simulations, figures and the tables set beside the thesis.
+"""Run one study of the catalogue: its simulations and the tables set beside the thesis.
 
 One runner per study kind; all of them go through the compiled engine
 (:func:`risefly.engine.simulate`) and the shipped scenarios, so a study is exactly what
-``risefly simulate SCENARIO`` with the same overrides would run.
+``risefly simulate SCENARIO`` with the same overrides would run. A study returns data (its result
+and what its figures are drawn from); the report (:mod:`risefly.report`) draws the figures.
 """
 
 from __future__ import annotations
@@ -10,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,9 +21,9 @@ from risefly.metrics import Metrics, average_metrics, compute_metrics
 from risefly.record import SimulationRecord
 from risefly.scenario import Scenario, deep_update, load_scenario
 from risefly.studies.catalog import Catalog, Study
-from risefly.studies.results import Cell, FigureResult, ResultTable, StudyResult
+from risefly.studies.results import Cell, ResultTable, StudyResult
 from risefly.studies.robustness import robustness_runs
-from risefly.thesis import table_7_2_entries, table_7_2_initial_states
+from risefly.studies.table_7_2 import table_7_2_entries, table_7_2_initial_states
 
 Tick = Callable[[int], None]
 
@@ -260,28 +260,28 @@ def _robustness(ctx: _Context, draws: int) -> tuple[dict[str, Any], list[ResultT
 
 
 def run_study(
-    study: Study, catalog: Catalog, directory: Path, tick: Tick | None = None, quick: bool = False
-) -> StudyResult:
-    """Run ``study``; write its figures under ``directory / "figures"``.
+    study: Study, catalog: Catalog, tick: Tick | None = None, quick: bool = False
+) -> tuple[StudyResult, dict[str, Any]]:
+    """Run ``study``: its simulations and tables.
 
     Parameters
     ----------
     study : Study
     catalog : Catalog
         Supplies the published tables and row maps.
-    directory : Path
-        The report directory being written.
     tick : callable, optional
         Called with the number of simulations just finished (progress).
     quick : bool
-        Smoke-test mode: robustness studies use at most ``QUICK_DRAWS`` draws, figures a lower resolution.
+        Smoke-test mode: robustness studies use at most ``QUICK_DRAWS`` draws.
 
     Returns
     -------
-    StudyResult
+    result : StudyResult
+        Tables, description, counts and timing; no figures yet.
+    data : dict
+        What the study's figures are drawn from (``record``, ``runs``, ``records``, ``robustness``,
+        ``tanh_gain``), for :func:`risefly.report.figures.draw_figures`.
     """
-    from risefly.report.figures import draw
-
     ctx = _Context(study, tick or (lambda k: None))
     result = StudyResult(study.id, study.chapter, study.title, simulated_experiment=study.simulated_experiment)
     data: dict[str, Any] = {}
@@ -314,16 +314,10 @@ def run_study(
     elif study.kind == "sign_functions":
         data["tanh_gain"] = study.tanh_gain
         result.description = f"Sgn(e) of (3.17) and tanh({study.tanh_gain:g} e), used on the rig (Sec. 3.5)."
-    figdir = directory / "figures"
-    figdir.mkdir(parents=True, exist_ok=True)
-    for fig in study.figures:
-        name = f"fig_{fig['id'].replace('.', '_')}.png"
-        draw(fig, data, figdir / name, dpi=60 if quick else 90)
-        result.figures.append(FigureResult(str(fig["id"]), f"figures/{name}", str(fig.get("caption", ""))))
     result.simulations = ctx.simulations
     result.simulate_s = ctx.simulate_s
     if ctx.failures:
         result.error = "; ".join(ctx.failures[:3]) + (
             f" (+{len(ctx.failures) - 3} more)" if len(ctx.failures) > 3 else ""
         )
-    return result
+    return result, data

@@ -1,0 +1,168 @@
+"""The import graph of risefly has no cycles (dispatch as a leaf, studies below the analyses, the report on top).
+
+Every ``import`` and ``from ... import`` of every module counts, including those inside functions:
+a function-level import hides a cycle from Python at import time, not from the design.
+"""
+
+import ast
+from pathlib import Path
+
+import risefly
+
+#: Packages whose internal cycle is known and being removed (controllers/base <-> dispatch <-> each
+#: controller). Delete the entry once the cycle is gone: test_known_cycles_are_still_there says when.
+KNOWN_CYCLE_PACKAGES: tuple[str, ...] = ("risefly.controllers",)
+
+_ROOT = Path(risefly.__file__).parent
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in sorted(_ROOT.rglob("*.py")):
+        parts = ("risefly", *path.relative_to(_ROOT).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+def _target(name: str, modules: dict[str, Path]) -> str | None:
+    """The longest prefix of a dotted name that is a risefly module (``risefly.a.b.func`` -> ``risefly.a.b``)."""
+    parts = name.split(".")
+    for k in range(len(parts), 0, -1):
+        cand = ".".join(parts[:k])
+        if cand in modules:
+            return cand
+    return None
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the risefly modules it imports (anywhere in its body)."""
+    modules = _modules()
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for mod, path in modules.items():
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            names: list[str] = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:  # relative: from .x import y
+                    anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    base = ".".join([*anchor, base] if base else anchor)
+                # "from pkg import sub" imports the submodule pkg.sub when there is one
+                names = [f"{base}.{a.name}" for a in node.names] if base else []
+            for name in names:
+                if name == "risefly" or name.startswith("risefly."):
+                    target = _target(name, modules)
+                    if target is not None and target != mod:
+                        graph[mod].add(target)
+    return graph
+
+
+def strongly_connected(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
+
+
+def cycles(graph: dict[str, set[str]], component: list[str], limit: int = 200) -> list[list[str]]:
+    """The elementary cycles within one component (each from its smallest module), at most ``limit``."""
+    inside = set(component)
+    found: list[list[str]] = []
+    for start in component:  # cycles through start whose other modules all sort after it
+        path = [start]
+
+        def extend(v: str, start: str = start, path: list[str] = path) -> None:
+            for w in sorted(graph[v] & inside):
+                if len(found) >= limit:
+                    return
+                if w == start:
+                    found.append([*path, start])
+                elif w > start and w not in path:
+                    path.append(w)
+                    extend(w)
+                    path.pop()
+
+        extend(start)
+    return found
+
+
+def _report(graph: dict[str, set[str]], components: list[list[str]]) -> str:
+    lines = []
+    for comp in components:
+        lines.append(f"cycle among {', '.join(comp)}:")
+        lines += [f"  {' -> '.join(c)}" for c in cycles(graph, comp)]
+    return "\n".join(lines)
+
+
+def _within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def _known(comp: list[str]) -> bool:
+    return any(all(_within(m, pkg) for m in comp) for pkg in KNOWN_CYCLE_PACKAGES)
+
+
+def test_the_graph_sees_function_level_and_package_imports():
+    graph = import_graph()
+    assert "risefly.cli.simulate" in graph and "risefly.engine" in graph["risefly.cli.simulate"]  # inside run()
+    assert "risefly.studies.catalog" in graph["risefly.studies"]  # from package import in __init__
+    assert "risefly.report.figures" in graph["risefly.report.reproduction"]
+
+
+def test_cycle_finder_finds_a_planted_cycle():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"d"}}
+    assert strongly_connected(graph) == [["a", "b", "c"]]
+    assert cycles(graph, ["a", "b", "c"]) == [["a", "b", "c", "a"]]
+
+
+def test_no_import_cycles():
+    graph = import_graph()
+    bad = [c for c in strongly_connected(graph) if not _known(c)]
+    assert not bad, "import cycles within risefly:\n" + _report(graph, bad)
+
+
+def test_studies_return_data_and_the_report_draws():
+    graph = import_graph()
+    studies = [m for m in graph if m.startswith("risefly.studies")]
+    assert not any(t.startswith("risefly.report") or t == "risefly.thesis" for m in studies for t in graph[m])
+
+
+def test_known_cycles_are_still_there():
+    # a known cycle that is gone must leave KNOWN_CYCLE_PACKAGES, so that it cannot come back unseen
+    comps = strongly_connected(import_graph())
+    for pkg in KNOWN_CYCLE_PACKAGES:
+        assert any(all(_within(m, pkg) for m in c) for c in comps), (
+            f"no import cycle left in {pkg}: delete it from KNOWN_CYCLE_PACKAGES in tests/test_architecture.py"
+        )
