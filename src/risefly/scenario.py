@@ -8,6 +8,7 @@ A scenario file (see ``src/risefly/scenarios/*.toml`` and the README) has top-le
 scenario file, or an inline table), ``x0`` (a list, or a table by state name with 0 for the rest),
 ``horizon``, ``dt``, ``integrator``, ``substeps``, and tables ``[reference]``, ``[controller]``,
 ``[limits]``, ``[gust]``, ``[disturbance]``, ``[metrics]``.
+Its keys and kinds of value are declared in :mod:`risefly.scenario_schema` (``risefly schema``).
 """
 
 from __future__ import annotations
@@ -31,26 +32,10 @@ from risefly.errors import InputError
 from risefly.models import PLANTS, Plant, builtin_plant
 from risefly.models.plant import Gust
 from risefly.reference import ReferenceModel, builtin_reference, first_order_reference, signals_from_specs
+from risefly.scenario_schema import validate_scenario
 from risefly.validation import as_vector
 
 _DEFAULT_LIMITS = {"osprey": osprey_limits, "twin_rotor": twin_rotor_limits}
-_TOP_KEYS = {
-    "name",
-    "description",
-    "plant",
-    "x0",
-    "horizon",
-    "dt",
-    "integrator",
-    "substeps",
-    "reference",
-    "controller",
-    "limits",
-    "gust",
-    "disturbance",
-    "metrics",
-    "divergence_bound",
-}
 
 
 @dataclass
@@ -268,11 +253,7 @@ def _limits(spec: Any, plant: Plant) -> ActuatorLimits | None:
 
 def build_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenario:
     """Turn scenario data into a :class:`Scenario` (every field validated, one-line errors)."""
-    unknown = set(data) - _TOP_KEYS
-    if unknown:
-        raise InputError(
-            f"scenario: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(_TOP_KEYS))}"
-        )
+    validate_scenario(data)  # keys and kinds of value (scenario_schema); meanings are checked below
     plant = _plant(data, base_dir)
     reference = _reference(data.get("reference", {}), plant)
     dist = data.get("disturbance")

@@ -3,7 +3,8 @@
 ``risefly simulate [SCENARIO] [flags]`` runs one closed-loop simulation and prints its metrics;
 ``risefly tune [SCENARIO]`` self-tunes the robust gains, freezes them and re-runs;
 ``risefly reproduce`` runs every study of the thesis and writes the side-by-side report;
-``risefly linearize`` / ``risefly fly`` trim, linearise and fly a JSBSim aircraft.
+``risefly linearize`` / ``risefly fly`` trim, linearise and fly a JSBSim aircraft;
+``risefly schema`` prints the scenario file's JSON Schema.
 Exit codes: 0 success, 2 bad input (one line on stderr), 1 failure at run time (e.g. divergence).
 
 Each subcommand is a module with ``add_parser(subparsers)`` and ``run(args) -> int``; adding one is
@@ -26,6 +27,7 @@ COMMANDS: tuple[str, ...] = (
     "risefly.cli.reproduce",
     "risefly.cli.linearize",
     "risefly.cli.fly",
+    "risefly.cli.schema",
 )
 
 
