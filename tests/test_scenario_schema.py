@@ -82,3 +82,13 @@ def test_domain_checks_stay_after_the_schema(tmp_path, capsys):
     assert main(["simulate", str(path)]) == 2
     err = capsys.readouterr().err
     assert "dt" in err and err.count("\n") == 1
+
+
+def test_signal_positions_in_messages_are_1_based():
+    from risefly.scenario import load_scenario
+
+    u_m = [0.0, 0.0, [1.0, {"type": "square"}], 0.0]
+    with pytest.raises(InputError, match="reference.u_m entry 3, term 2: unknown signal type 'square'"):
+        load_scenario("osprey", {"reference": {"u_m": u_m}})
+    with pytest.raises(InputError, match="reference.u_m entry 3, term 2 must be a number or a table, got 'x'"):
+        load_scenario("osprey", {"reference": {"u_m": [0.0, 0.0, [1.0, "x"], 0.0]}})

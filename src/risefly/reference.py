@@ -87,7 +87,7 @@ def signals_from_specs(specs: Sequence[object] | None, count: int, where: str) -
         return tuple(signal_from_spec(0.0) for _ in range(count))
     if len(specs) != count:
         raise InputError(f"{where}: {len(specs)} signal(s) given, expected {count} (one per reference input)")
-    return tuple(signal_from_spec(s, f"{where}[{i}]") for i, s in enumerate(specs))
+    return tuple(signal_from_spec(s, f"{where} entry {i + 1}") for i, s in enumerate(specs))
 
 
 def builtin_reference(name: str, u_m: Sequence[object] | None = None, x_m0: object = 0.0) -> ReferenceModel:

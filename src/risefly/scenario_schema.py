@@ -10,7 +10,8 @@ Adding a table (e.g. ``[rig]``): write its model, a subclass of :class:`Table` w
 table's keys, and add one line to :class:`ScenarioFile`, ``rig: RigTable | None = None``. Unknown
 keys in it are then refused with a suggestion, and ``risefly schema`` documents it.
 
-List positions in messages are 1-based ("x0 entry 2", "plant.A row 1, column 3"), as users count.
+List positions in messages are 1-based ("x0 entry 2", "plant.A row 1, column 3", "reference.u_m entry 3,
+term 2"), as users count, and the same in the messages of :mod:`risefly.signals` and :mod:`risefly.reference`.
 """
 
 from __future__ import annotations
@@ -268,19 +269,26 @@ def _real_path(loc: tuple[Any, ...], data: Any) -> list[Any]:
     return out
 
 
+#: Keys whose value is a matrix (a list of rows): positions in them read "row i, column j".
+_MATRICES = {"A", "B", "C", "A_m", "B_m"}
+
+
 def _where(path: list[Any]) -> str:
-    """``x0 entry 2``, ``plant.A row 1, column 3``, ``reference.u_m entry 1.type`` (1-based)."""
+    """``x0 entry 2``, ``plant.A row 1, column 3``, ``reference.u_m entry 1, term 2`` (1-based)."""
     text, i = "", 0
     while i < len(path):
         e = path[i]
         if isinstance(e, int):
-            if i + 1 < len(path) and isinstance(path[i + 1], int):
+            nested = i + 1 < len(path) and isinstance(path[i + 1], int)
+            if nested and i > 0 and path[i - 1] in _MATRICES:
                 text += f" row {e + 1}, column {path[i + 1] + 1}"
-                i += 2
-                continue
-            text += f" entry {e + 1}"
-        else:
-            text += f".{e}" if text else str(e)
+            elif nested:  # a signal that is a sum of terms
+                text += f" entry {e + 1}, term {path[i + 1] + 1}"
+            else:
+                text += f" entry {e + 1}"
+            i += 2 if nested else 1
+            continue
+        text += f".{e}" if text else str(e)
         i += 1
     return text or "scenario"
 

@@ -188,7 +188,7 @@ def signal_from_spec(spec: object, where: str = "signal") -> Signal:
     if callable(spec):
         return FromCallable(spec)
     if isinstance(spec, list | tuple):
-        return Sum(tuple(signal_from_spec(s, f"{where}[{i}]") for i, s in enumerate(spec)))
+        return Sum(tuple(signal_from_spec(s, f"{where}, term {i + 1}") for i, s in enumerate(spec)))
     if isinstance(spec, Mapping):
         fields = dict(spec)
         kind = str(fields.pop("type", "")).lower()
