@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import jsonschema
+import msgspec
 import numpy as np
 import pytest
 
@@ -24,7 +25,7 @@ def schema():
 def test_schema_is_valid_json_schema(schema):
     jsonschema.Draft202012Validator.check_schema(schema)
     assert schema["$schema"].endswith("2020-12/schema") and schema["additionalProperties"] is False
-    assert set(schema["properties"]) == set(ScenarioFile.model_fields)
+    assert set(schema["properties"]) == {f.encode_name for f in msgspec.structs.fields(ScenarioFile)}
 
 
 @pytest.mark.parametrize("name", shipped_scenarios())
@@ -63,6 +64,11 @@ def test_bad_scenario_file_one_line_exit_2(tmp_path, capsys, text, msg):
     assert main(["simulate", str(path)]) == 2
     err = capsys.readouterr().err
     assert msg in err and err.count("\n") == 1, err
+
+
+def test_names_with_spaces_are_quoted_in_messages():
+    with pytest.raises(InputError, match='limits."elevator left".rate must be a number'):
+        validate_scenario({"limits": {"apply": True, "elevator left": {"rate": "fast"}}})
 
 
 def test_inline_plant_errors_name_row_and_column():

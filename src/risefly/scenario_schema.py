@@ -1,4 +1,4 @@
-"""The scenario file's schema: one pydantic model per table, unknown keys refused, JSON Schema for editors.
+"""The scenario file's schema: one msgspec struct per table, unknown keys refused, JSON Schema for editors.
 
 The schema checks the file's structure and types: which keys exist in which table and whether a
 value is a number, a string, a list or a table. What a value means is checked where it is used
@@ -6,9 +6,13 @@ value is a number, a string, a list or a table. What a value means is checked wh
 against the plant, names of controllers, states and signal types. Both give one-line errors
 (:class:`~risefly.errors.InputError`) naming the key and the fix.
 
-Adding a table (e.g. ``[rig]``): write its model, a subclass of :class:`Table` whose fields are the
-table's keys, and add one line to :class:`ScenarioFile`, ``rig: RigTable | None = None``. Unknown
-keys in it are then refused with a suggestion, and ``risefly schema`` documents it.
+msgspec rather than pydantic: the same checks and JSON Schema, for about a tenth of the import
+time, which every ``risefly`` command pays (see the README, "Scenario files: the schema").
+
+Adding a table (e.g. ``[rig]``): write its struct, a subclass of :class:`Table` whose fields are the
+table's keys (``key: float | UnsetType = UNSET`` for an optional one), and add one line to
+:class:`ScenarioFile`, ``rig: RigTable | UnsetType = UNSET``. Unknown keys in it are then refused
+with the closest known one, and ``risefly schema`` documents it.
 
 List positions in messages are 1-based ("x0 entry 2", "plant.A row 1, column 3", "reference.u_m entry 3,
 term 2"), as users count, and the same in the messages of :mod:`risefly.signals` and :mod:`risefly.reference`.
@@ -17,52 +21,34 @@ term 2"), as users count, and the same in the messages of :mod:`risefly.signals`
 from __future__ import annotations
 
 import difflib
-import types
-import typing
+import json
+import re
 from collections.abc import Mapping
 from typing import Any
 
+import msgspec
+import msgspec.inspect as mi
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
-from pydantic.json_schema import GenerateJsonSchema
+from msgspec import UNSET, Struct, UnsetType
 
 from risefly.errors import InputError
 
-#: The JSON Schema dialect ``risefly schema`` writes.
+#: The JSON Schema dialect ``risefly schema`` writes (msgspec writes 2020-12 ``$defs``/``$ref``).
 DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
 
-class Table(BaseModel):
+class Table(Struct, forbid_unknown_fields=True, kw_only=True):
     """A TOML table of the scenario file: its keys are the fields; any other key is refused."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
 
+class SignalTable(Struct, kw_only=True):
+    """A signal of :mod:`risefly.signals`: ``type`` and that type's fields.
 
-def _enum(source: str) -> Any:
-    """A JSON Schema hook listing names known at run time (controllers, integrators) for editors."""
+    ``type`` is constant, step, pulse, doublet, sine or chirp; the fields depend on it and are
+    checked by the signal.
+    """
 
-    def hook(schema: dict[str, Any]) -> None:
-        if source == "controllers":
-            from risefly.controllers import CONTROLLERS
-
-            schema["enum"] = sorted(CONTROLLERS)
-        elif source == "integrators":
-            from risefly.engine.compiled import INTEGRATORS
-
-            schema["enum"] = list(INTEGRATORS)
-
-    return hook
-
-
-Vector = float | list[float]
-Matrix = list[list[float]]
-
-
-class SignalTable(BaseModel):
-    """A signal of :mod:`risefly.signals`: ``type`` and that type's fields (checked by the signal)."""
-
-    model_config = ConfigDict(extra="allow", strict=True)
-    type: str = Field(description="constant, step, pulse, doublet, sine or chirp")
+    type: str
 
 
 SignalSpec = float | SignalTable | list[float | SignalTable]
@@ -81,135 +67,128 @@ class PlantGustTable(Table):
     """A plant's 1-cos gust (2.9)."""
 
     vector: list[float]
-    U_ds: float | None = None
-    H: float | None = None
-    V0: float | None = None
-    onset: float | None = None
-    velocity_state: str | int | None = None
-    airspeed_offset: float | None = None
+    U_ds: float | UnsetType = UNSET
+    H: float | UnsetType = UNSET
+    V0: float | UnsetType = UNSET
+    onset: float | UnsetType = UNSET
+    velocity_state: str | int | UnsetType = UNSET
+    airspeed_offset: float | UnsetType = UNSET
 
 
-class PlantTable(Table):
+class PlantTable(Table, kw_only=True):
     """An inline plant (the keys of a plant TOML file): x' = A x + B u, y = C x."""
 
-    name: str | None = None
-    A: Matrix
-    B: Matrix
-    C: Matrix
-    states: list[str] | None = None
-    inputs: list[str] | None = None
-    outputs: list[str] | None = None
-    state_units: list[str] | None = None
-    input_units: list[str] | None = None
-    output_units: list[str] | None = None
-    nonlinear: list[NonlinearTermTable] | None = None
-    gust: PlantGustTable | None = None
+    name: str | UnsetType = UNSET
+    A: list[list[float]]
+    B: list[list[float]]
+    C: list[list[float]]
+    states: list[str] | UnsetType = UNSET
+    inputs: list[str] | UnsetType = UNSET
+    outputs: list[str] | UnsetType = UNSET
+    state_units: list[str] | UnsetType = UNSET
+    input_units: list[str] | UnsetType = UNSET
+    output_units: list[str] | UnsetType = UNSET
+    nonlinear: list[NonlinearTermTable] | UnsetType = UNSET
+    gust: PlantGustTable | UnsetType = UNSET
 
 
 class ReferenceTable(Table):
-    """``[reference]``: a built-in model, a first-order lag per output, or A_m, B_m given."""
+    """``[reference]``: a built-in ``model`` (osprey, twin_rotor), a first-order lag per output, or A_m, B_m given."""
 
-    model: str | None = Field(None, description="osprey, twin_rotor or first_order")
-    x_m0: Vector | None = None
-    bandwidth: Vector | None = None
-    commands: list[SignalSpec] | None = Field(None, description="first_order: one command per output")
-    A_m: Matrix | None = None
-    B_m: Matrix | None = None
-    u_m: list[SignalSpec] | None = Field(None, description="one signal per reference input")
+    model: str | UnsetType = UNSET
+    x_m0: float | list[float] | UnsetType = UNSET
+    bandwidth: float | list[float] | UnsetType = UNSET
+    commands: list[SignalSpec] | UnsetType = UNSET
+    A_m: list[list[float]] | UnsetType = UNSET
+    B_m: list[list[float]] | UnsetType = UNSET
+    u_m: list[SignalSpec] | UnsetType = UNSET
 
 
-class ControllerTable(BaseModel):
+class ControllerTable(Struct, kw_only=True):
     """``[controller]``: ``name``, that controller's gains and ``[controller.<name>]`` sub-tables.
 
     The gains depend on the controller and are checked by it (unknown ones refused there).
     """
 
-    model_config = ConfigDict(extra="allow", strict=True)
-    name: str | None = Field(None, json_schema_extra=_enum("controllers"))
+    name: str | UnsetType = UNSET
 
 
 class InputLimitsTable(Table):
-    """``[limits.<input>]``: one input's limits."""
+    """``[limits.<input>]``: one input's saturation and rate limit."""
 
-    saturation: float | None = None
-    rate: float | None = None
+    saturation: float | UnsetType = UNSET
+    rate: float | UnsetType = UNSET
 
 
-class LimitsTable(Table):
-    """``[limits]``: ``apply`` and, per input name, a ``[limits.<input>]`` table."""
-
-    model_config = ConfigDict(extra="allow")
-    __pydantic_extra__: dict[str, InputLimitsTable] = Field(init=False)
-    apply: bool | None = None
+#: ``[limits]``: ``apply = true/false`` and, per input name, a ``[limits.<input>]`` table.
+LimitsTable = dict[str, bool | InputLimitsTable]
 
 
 class GustTable(Table):
-    """``[gust]``: switch the plant's 1-cos gust off, change its fields, or give one."""
+    """``[gust]``: switch the plant's 1-cos gust off (``enabled = false``), change its fields, or give one."""
 
-    enabled: bool | None = None
-    vector: list[float] | None = None
-    U_ds: float | None = None
-    H: float | None = None
-    V0: float | None = None
-    onset: float | None = None
-    velocity_state: int | None = None
-    airspeed_offset: float | None = None
+    enabled: bool | UnsetType = UNSET
+    vector: list[float] | UnsetType = UNSET
+    U_ds: float | UnsetType = UNSET
+    H: float | UnsetType = UNSET
+    V0: float | UnsetType = UNSET
+    onset: float | UnsetType = UNSET
+    velocity_state: int | UnsetType = UNSET
+    airspeed_offset: float | UnsetType = UNSET
 
 
 class DisturbanceTable(Table):
-    """``[disturbance]``: a constant push on state derivatives between ``start`` and ``stop``."""
+    """``[disturbance]``: a constant push on state derivatives (``states``, by name) from ``start`` to ``stop``."""
 
-    start: float | None = None
-    stop: float | None = None
-    states: dict[str, float] | None = None
+    start: float | UnsetType = UNSET
+    stop: float | UnsetType = UNSET
+    states: dict[str, float] | UnsetType = UNSET
 
 
 class MetricsTable(Table):
-    """``[metrics]``: diagonal weights of J (4.7)-(4.8)."""
+    """``[metrics]``: diagonal weights Q, R of J (4.7)-(4.8)."""
 
-    Q: Vector | None = None
-    R: Vector | None = None
+    Q: float | list[float] | UnsetType = UNSET
+    R: float | list[float] | UnsetType = UNSET
 
 
 class ScenarioFile(Table):
-    """A risefly scenario file (``risefly simulate SCENARIO.toml``)."""
+    """A risefly scenario file (``risefly simulate SCENARIO.toml``).
 
-    model_config = ConfigDict(title="risefly scenario")
-    name: str | None = None
-    description: str | None = None
-    plant: str | PlantTable | None = Field(None, description="osprey, twin_rotor, a plant TOML path or a table")
-    x0: Vector | dict[str, float] | None = Field(None, description="one value per state, or a table by state name")
-    horizon: float | None = None
-    dt: float | None = None
-    integrator: str | None = Field(None, json_schema_extra=_enum("integrators"))
-    substeps: int | None = None
-    divergence_bound: float | None = None
-    reference: ReferenceTable | None = None
-    controller: ControllerTable | None = None
-    limits: bool | LimitsTable | None = None
-    gust: GustTable | None = None
-    disturbance: DisturbanceTable | None = None
-    metrics: MetricsTable | None = None
+    ``plant``: osprey, twin_rotor, a plant TOML path or an inline table; ``x0``: one value per
+    state, one for all, or a table by state name.
+    """
 
-
-class _TomlJsonSchema(GenerateJsonSchema):
-    """TOML has no null: an optional key is one that may be left out, not one that may be null."""
-
-    def nullable_schema(self, schema: Any) -> Any:
-        """The inner schema, without the null alternative."""
-        return self.generate_inner(schema["schema"])
-
-    def default_schema(self, schema: Any) -> Any:
-        """No ``"default": null`` for keys that may be left out."""
-        if schema.get("default", 0) is None:
-            return self.generate_inner(schema["schema"])
-        return super().default_schema(schema)
+    name: str | UnsetType = UNSET
+    description: str | UnsetType = UNSET
+    plant: str | PlantTable | UnsetType = UNSET
+    x0: float | list[float] | dict[str, float] | UnsetType = UNSET
+    horizon: float | UnsetType = UNSET
+    dt: float | UnsetType = UNSET
+    integrator: str | UnsetType = UNSET
+    substeps: int | UnsetType = UNSET
+    divergence_bound: float | UnsetType = UNSET
+    reference: ReferenceTable | UnsetType = UNSET
+    controller: ControllerTable | UnsetType = UNSET
+    limits: bool | LimitsTable | UnsetType = UNSET
+    gust: GustTable | UnsetType = UNSET
+    disturbance: DisturbanceTable | UnsetType = UNSET
+    metrics: MetricsTable | UnsetType = UNSET
 
 
 def json_schema() -> dict[str, Any]:
-    """The JSON Schema of the scenario file (what ``risefly schema`` prints)."""
-    schema = ScenarioFile.model_json_schema(schema_generator=_TomlJsonSchema)
-    return {"$schema": DIALECT, **schema}
+    """The JSON Schema of the scenario file (what ``risefly schema`` prints).
+
+    The names resolved at run time are listed for editors: controllers and integrators.
+    """
+    from risefly.controllers import CONTROLLERS
+    from risefly.engine.compiled import INTEGRATORS
+
+    defs = msgspec.json.schema(ScenarioFile)["$defs"]
+    root = defs.pop("ScenarioFile")  # the file itself at the top, not behind a $ref
+    defs["ControllerTable"]["properties"]["name"]["enum"] = sorted(CONTROLLERS)
+    root["properties"]["integrator"]["enum"] = list(INTEGRATORS)
+    return {"$schema": DIALECT, **root, "title": "risefly scenario", "$defs": defs}
 
 
 def plain(value: Any) -> Any:
@@ -232,48 +211,102 @@ def validate_scenario(data: Mapping[str, Any]) -> None:
         One line naming the key and the fix: an unknown key with the closest known one, or a value
         of the wrong kind.
     """
+    data = plain(data)
     try:
-        ScenarioFile.model_validate(plain(data))
-    except ValidationError as exc:
-        raise InputError(_one_line(exc.errors(), plain(data))) from None
+        msgspec.convert(data, ScenarioFile, strict=True)
+    except msgspec.ValidationError as exc:
+        raise InputError(_one_line(str(exc), data)) from None
 
 
-# ---------------------------------------------------------------- one line from pydantic's errors
-_EXPECTED = {
-    "float_type": "a number",
-    "float_parsing": "a number",
-    "int_type": "an integer",
-    "int_parsing": "an integer",
-    "int_from_float": "an integer",
-    "string_type": "a string",
-    "bool_type": "true/false",
-    "bool_parsing": "true/false",
-    "list_type": "a list",
-    "dict_type": "a table",
-    "model_type": "a table",
-    "model_attributes_type": "a table",
+# ---------------------------------------------------------------- one line from msgspec's error
+_MESSAGE = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$")
+_TOKEN = re.compile(r"\.([^.\[]+)|\[(\d+)\]|\[\.\.\.\]")
+_KINDS = {
+    "float": "a number",
+    "int": "an integer",
+    "str": "a string",
+    "bool": "true/false",
+    "array": "a list",
+    "object": "a table",
 }
 
-
-def _real_path(loc: tuple[Any, ...], data: Any) -> list[Any]:
-    """The keys and list positions of ``loc`` that index the data (pydantic's union tags dropped)."""
-    out, node = [], data
-    for e in loc:
-        if isinstance(node, Mapping) and e in node:
-            node = node[e]
-        elif isinstance(node, list) and isinstance(e, int) and 0 <= e < len(node):
-            node = node[e]
-        else:
-            continue
-        out.append(e)
-    return out
-
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
 #: Keys whose value is a matrix (a list of rows): positions in them read "row i, column j".
 _MATRICES = {"A", "B", "C", "A_m", "B_m"}
 
 
-def _where(path: list[Any]) -> str:
+def _alternatives(t: mi.Type) -> list[mi.Type]:
+    return list(t.types) if isinstance(t, mi.UnionType) else [t]
+
+
+def _step(t: mi.Type | None, node: Any, token: str | int | None) -> mi.Type | None:
+    """The type one step down from ``t`` (a field, a list item or a table value), for the value ``node``."""
+    for alt in _alternatives(t) if t is not None else []:
+        if isinstance(alt, mi.StructType) and isinstance(node, Mapping) and isinstance(token, str):
+            fields = {f.encode_name: f.type for f in alt.fields}
+            if token in fields:
+                return fields[token]
+        elif isinstance(alt, mi.ListType) and isinstance(node, list) and isinstance(token, int):
+            return alt.item_type
+        elif isinstance(alt, mi.DictType) and isinstance(node, Mapping) and isinstance(token, str):
+            return alt.value_type
+    return None
+
+
+def _resolve(path: str, data: Any) -> tuple[list[str | int], mi.Type | None]:
+    """The keys and list positions of msgspec's error path, with the keys it elides (``[...]``) found again."""
+    out: list[str | int] = []
+    node, t = data, mi.type_info(ScenarioFile)
+    for m in _TOKEN.finditer(path):
+        key, pos = m.group(1), m.group(2)
+        if key is None and pos is None:  # a table value whose key msgspec does not print: the one that fails
+            value_type = _step(t, node, "")
+            bad = [k for k, v in node.items() if not _fits(v, value_type)] if isinstance(node, Mapping) else []
+            if not bad:
+                break
+            key = bad[0]
+        token: str | int = key if key is not None else int(pos)
+        t = _step(t, node, token)
+        out.append(token)
+        try:
+            node = node[token]
+        except (KeyError, IndexError, TypeError):
+            break
+    return out, t
+
+
+def _fits(value: Any, t: mi.Type | None) -> bool:
+    if t is None:
+        return True
+    try:
+        msgspec.convert({"v": value}, dict[str, _python_type(t)], strict=True)  # type: ignore[misc]
+    except msgspec.ValidationError:
+        return False
+    return True
+
+
+def _python_type(t: mi.Type) -> Any:
+    """Back from msgspec's type description to an annotation (for the few kinds table values take)."""
+    if isinstance(t, mi.UnionType):
+        alts = [_python_type(a) for a in t.types]
+        out = alts[0]
+        for a in alts[1:]:
+            out = out | a
+        return out
+    simple = {mi.FloatType: float, mi.IntType: int, mi.StrType: str, mi.BoolType: bool}
+    if type(t) in simple:
+        return simple[type(t)]
+    if isinstance(t, mi.StructType):
+        return t.cls
+    if isinstance(t, mi.ListType):
+        return list[_python_type(t.item_type)]
+    if isinstance(t, mi.DictType):
+        return dict[str, _python_type(t.value_type)]
+    return Any
+
+
+def _where(path: list[str | int]) -> str:
     """``x0 entry 2``, ``plant.A row 1, column 3``, ``reference.u_m entry 1, term 2`` (1-based)."""
     text, i = "", 0
     while i < len(path):
@@ -281,82 +314,48 @@ def _where(path: list[Any]) -> str:
         if isinstance(e, int):
             nested = i + 1 < len(path) and isinstance(path[i + 1], int)
             if nested and i > 0 and path[i - 1] in _MATRICES:
-                text += f" row {e + 1}, column {path[i + 1] + 1}"
+                text += f" row {e + 1}, column {int(path[i + 1]) + 1}"
             elif nested:  # a signal that is a sum of terms
-                text += f" entry {e + 1}, term {path[i + 1] + 1}"
+                text += f" entry {e + 1}, term {int(path[i + 1]) + 1}"
             else:
                 text += f" entry {e + 1}"
             i += 2 if nested else 1
             continue
-        text += f".{e}" if text else str(e)
+        key = e if _BARE_KEY.match(e) else json.dumps(e, ensure_ascii=False)  # as TOML writes the key
+        text += f".{key}" if text else key
         i += 1
     return text or "scenario"
 
 
-def _unwrap(tp: Any) -> list[Any]:
-    """The alternatives of a (possibly optional) annotation."""
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        return [a for a in typing.get_args(tp) if a is not type(None)]
-    return [tp]
-
-
-def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
-    """The model class whose table ``loc`` (pydantic's location, tags included) points into."""
-    current: list[Any] = [ScenarioFile]
-    for e in loc:
-        nxt: list[Any] = []
-        for tp in (alt for t in current for alt in _unwrap(t)):
-            if isinstance(tp, type) and issubclass(tp, BaseModel):
-                if tp.__name__ == e:
-                    nxt.append(tp)
-                elif e in tp.model_fields:
-                    nxt.append(tp.model_fields[e].annotation)
-                else:
-                    extra = typing.get_type_hints(tp).get("__pydantic_extra__")
-                    if extra is not None:
-                        nxt.append(typing.get_args(extra)[1])
-            elif typing.get_origin(tp) is list and isinstance(e, int):
-                nxt.append(typing.get_args(tp)[0])
-            elif typing.get_origin(tp) is dict:
-                nxt.append(typing.get_args(tp)[1])
-        current = nxt
-    models = [t for c in current for t in _unwrap(c) if isinstance(t, type) and issubclass(t, BaseModel)]
-    return models[0] if models else None
-
-
-def _table_name(path: list[Any]) -> str:
+def _table_name(path: list[str | int]) -> str:
     if not path:
         return "scenario"
     return f"[{_where(path)}]" if all(isinstance(e, str) for e in path) else _where(path)
 
 
-def _one_line(errors: list[dict[str, Any]], data: Any) -> str:
-    def depth(err: dict[str, Any]) -> int:
-        return len(_real_path(err["loc"], data))
+def _value_at(data: Any, path: list[str | int]) -> Any:
+    for token in path:
+        data = data[token]
+    return data
 
-    # the deepest error is in the alternative of a union that matched the value's kind
-    first = min(
-        enumerate(errors),
-        key=lambda ie: (-depth(ie[1]) - (ie[1]["type"] == "missing"), ie[1]["type"] != "extra_forbidden", ie[0]),
-    )[1]
-    if first["type"] in ("extra_forbidden", "missing"):
-        table = _real_path(first["loc"][:-1], data)
-        key = str(first["loc"][-1])
-        model = _model_at(first["loc"][:-1])
-        known = list(model.model_fields) if model is not None else []
-        if first["type"] == "missing":
-            return f"{_table_name(table)}: missing key {key!r}; give it a value"
+
+def _one_line(message: str, data: Any) -> str:
+    m = _MESSAGE.match(message)
+    what, raw = (m.group("what"), m.group("path") or "") if m else (message, "")
+    path, t = _resolve(raw, data)
+    unknown = re.match(r"Object contains unknown field `(.*)`$", what)
+    if unknown:
+        key = unknown.group(1)
+        known = [f.encode_name for a in _alternatives(t) if isinstance(a, mi.StructType) for f in a.fields]
         close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        return f"{_table_name(table)}: unknown key {key!r}{hint}; known: {', '.join(known)}"
-    path = _real_path(first["loc"], data)
-    same = [e for e in errors if _real_path(e["loc"], data) == path and e["type"] != "missing"]
-    expected = list(dict.fromkeys(_expected(e) for e in same))
-    kinds = expected[0] if len(expected) == 1 else f"{', '.join(expected[:-1])} or {expected[-1]}"
-    return f"{_where(path)} must be {kinds}, got {first['input']!r}"
-
-
-def _expected(err: dict[str, Any]) -> str:
-    if err["type"] == "literal_error":
-        return f"one of {err['ctx']['expected']}"
-    return _EXPECTED.get(err["type"], err["msg"].lower())
+        return f"{_table_name(path)}: unknown key {key!r}{hint}; known: {', '.join(known)}"
+    missing = re.match(r"Object missing required field `(.*)`$", what)
+    if missing:
+        return f"{_table_name(path)}: missing key {missing.group(1)!r}; give it a value"
+    expected = re.match(r"Expected `(.*)`, got `.*`$", what)
+    if expected:
+        kinds = [_KINDS.get(k.strip(), k.strip()) for k in expected.group(1).split("|")]
+        text = kinds[0] if len(kinds) == 1 else f"{', '.join(kinds[:-1])} or {kinds[-1]}"
+        return f"{_where(path)} must be {text}, got {_value_at(data, path)!r}"
+    return f"{_where(path)}: {what}"
