@@ -9,10 +9,6 @@ from pathlib import Path
 
 import risefly
 
-#: Packages whose internal cycle is known and being removed (controllers/base <-> dispatch <-> each
-#: controller). Delete the entry once the cycle is gone: test_known_cycles_are_still_there says when.
-KNOWN_CYCLE_PACKAGES: tuple[str, ...] = ("risefly.controllers",)
-
 _ROOT = Path(risefly.__file__).parent
 
 
@@ -130,10 +126,6 @@ def _within(module: str, package: str) -> bool:
     return module == package or module.startswith(package + ".")
 
 
-def _known(comp: list[str]) -> bool:
-    return any(all(_within(m, pkg) for m in comp) for pkg in KNOWN_CYCLE_PACKAGES)
-
-
 def test_the_graph_sees_function_level_and_package_imports():
     graph = import_graph()
     assert "risefly.cli.simulate" in graph and "risefly.engine" in graph["risefly.cli.simulate"]  # inside run()
@@ -149,7 +141,7 @@ def test_cycle_finder_finds_a_planted_cycle():
 
 def test_no_import_cycles():
     graph = import_graph()
-    bad = [c for c in strongly_connected(graph) if not _known(c)]
+    bad = strongly_connected(graph)
     assert not bad, "import cycles within risefly:\n" + _report(graph, bad)
 
 
@@ -159,10 +151,8 @@ def test_studies_return_data_and_the_report_draws():
     assert not any(t.startswith("risefly.report") or t == "risefly.thesis" for m in studies for t in graph[m])
 
 
-def test_known_cycles_are_still_there():
-    # a known cycle that is gone must leave KNOWN_CYCLE_PACKAGES, so that it cannot come back unseen
-    comps = strongly_connected(import_graph())
-    for pkg in KNOWN_CYCLE_PACKAGES:
-        assert any(all(_within(m, pkg) for m in c) for c in comps), (
-            f"no import cycle left in {pkg}: delete it from KNOWN_CYCLE_PACKAGES in tests/test_architecture.py"
-        )
+def test_dispatch_is_a_leaf_of_the_controllers():
+    graph = import_graph()
+    assert not {t for t in graph["risefly.controllers.dispatch"] if t.startswith("risefly.controllers")} - {
+        "risefly.controllers.registry"
+    }
