@@ -65,3 +65,33 @@ def test_a_record_that_cannot_fit_is_refused_before_the_run():
         simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
     with pytest.raises(InputError, match="record_every must be a positive integer"):
         replace(sc.options, record_every=0)
+
+
+def test_cli_streams_without_out_and_decimates_with_record_every(tmp_path, capsys):
+    import json
+
+    from risefly.cli import main
+
+    assert main(["simulate", "twin_rotor", "--horizon", "2", "--json"]) == 0
+    streamed = json.loads(capsys.readouterr().out)
+    assert streamed["D"] == [1.0, 1.0]
+    assert (
+        main(["simulate", "twin_rotor", "--horizon", "2", "--json", "--out", str(tmp_path), "--record-every", "5"]) == 0
+    )
+    recorded = json.loads(capsys.readouterr().out)
+    assert np.load(tmp_path / "timeseries.npz")["y"].shape == (401, 2)  # 2001 samples, every 5th
+    for name, val in recorded["metrics"]["rms_error"].items():
+        assert streamed["metrics"]["rms_error"][name] == pytest.approx(val, rel=1e-12)
+    assert main(["simulate", "osprey", "--horizon", "1e9", "--out", str(tmp_path / "big")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "record-every" in err
+
+
+def test_scenario_file_that_is_not_utf8_is_one_line(tmp_path, capsys):
+    from risefly.cli import main
+
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes('horizon = 1.0\nname = "caf\xe9"\n'.encode("latin-1"))
+    assert main(["simulate", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not valid UTF-8" in err

@@ -82,6 +82,11 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise InputError(f"file not found: {path}") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"malformed TOML in {path}: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"{path} is not valid UTF-8 (byte {exc.start}: 0x{exc.object[exc.start]:02x}); TOML files are UTF-8: "
+            "re-save it as UTF-8"
+        ) from None
     except OSError as exc:
         raise InputError(f"cannot read {path}: {exc.strerror}") from None
 

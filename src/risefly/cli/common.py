@@ -68,6 +68,13 @@ def writable(path: str) -> Path:
     return out
 
 
+def controller_names(flyable: bool = False) -> str:
+    """The registered controllers' names for a ``--controller`` help text (from the registry)."""
+    from risefly.controllers import registry
+
+    return ", ".join(registry.flyable() if flyable else registry.CONTROLLERS)
+
+
 def signals_payload(rec: Any) -> dict[str, Any]:
     """The record's status, signal names and units, as ``simulate --json`` and ``fly --json`` give them."""
     return {

@@ -9,6 +9,7 @@ from typing import Any
 
 from risefly.cli.common import (
     add_flight_condition,
+    controller_names,
     flight_condition,
     metrics_table,
     names,
@@ -24,7 +25,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     fl = subparsers.add_parser("fly", help="fly a controller on a JSBSim aircraft (trim, gains, default manoeuvre)")
     add_flight_condition(fl)
     fl.add_argument(
-        "--controller", default="robust", help="robust, robust_optimal, robust_adaptive, nn_robust, pid, lqr, ..."
+        "--controller", default="robust", help=controller_names(flyable=True)
     )
     fl.add_argument("--rate", type=float, default=100.0, help="controller rate [Hz] (default 100)")
     fl.add_argument("--substeps", type=int, default=10, help="JSBSim steps per control sample (default 10)")

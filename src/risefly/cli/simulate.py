@@ -8,7 +8,7 @@ import sys
 import time
 from typing import Any
 
-from risefly.cli.common import metrics_table, overrides, signals_payload, writable
+from risefly.cli.common import controller_names, metrics_table, overrides, signals_payload, writable
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -21,10 +21,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="shipped scenario name (osprey, twin_rotor, osprey_high_disturbance) or a TOML file",
     )
     sim.add_argument("--plant", help="built-in plant (osprey, twin_rotor) or a plant TOML file")
-    sim.add_argument(
-        "--controller",
-        help="robust, robust_optimal, robust_adaptive, nn_robust, mackunis2009, pid, lqr, robust_selftuning",
-    )
+    sim.add_argument("--controller", help=controller_names())
     sim.add_argument("--x0", help="initial state, comma-separated, one value per state")
     sim.add_argument("--horizon", type=float, help="final time [s]")
     sim.add_argument("--dt", type=float, help="controller sample time [s]")
@@ -40,6 +37,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     sim.add_argument("--limits", action="store_true", help="apply the actuator limits (Table 3.1 / 3.4)")
     sim.add_argument("--no-gust", action="store_true", help="remove the 1-cos gust of (2.9)")
     sim.add_argument("--out", help="directory for time series (.npz, .csv, .mat), metrics.json and figures")
+    sim.add_argument(
+        "--record-every",
+        type=int,
+        default=1,
+        metavar="N",
+        help="with --out, record every N-th sample (metrics still use every sample); without --out nothing is "
+        "recorded and the metrics are streamed, so memory does not grow with the horizon",
+    )
     sim.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of the table")
     return sim
 
@@ -47,21 +52,29 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Run ``risefly simulate``."""
     t_start = time.perf_counter()
+    from dataclasses import replace
+
     from risefly.engine import simulate
+    from risefly.errors import InputError
     from risefly.metrics import compute_metrics
     from risefly.scenario import load_scenario
+    from risefly.sdu import sdu_decomposition
 
     sc = load_scenario(args.scenario, overrides(args))
     if args.out:
         out = writable(args.out)
-    rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
-    metrics = compute_metrics(rec, sc.Q, sc.R) if rec.t.size else None
+    if args.record_every < 1:
+        raise InputError(f"--record-every must be a positive integer, got {args.record_every}")
+    options = replace(sc.options, record=bool(args.out), record_every=args.record_every)
+    rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, options)
+    metrics = compute_metrics(rec, sc.Q, sc.R) if (rec.t.size or rec.stream) else None
     payload: dict[str, Any] = {
         "scenario": sc.name,
         "plant": sc.plant.name,
         "controller": sc.controller.name,
         **signals_payload(rec),
         "gains": sc.controller.gains(),
+        "D": _sdu_signs(sc.plant, sdu_decomposition),
         "horizon": sc.options.horizon,
         "dt": sc.options.dt,
         "integrator": sc.options.integrator,
@@ -90,3 +103,13 @@ def run(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def _sdu_signs(plant: Any, sdu_decomposition: Any) -> list[float] | None:
+    """D of the SDU decomposition of the plant's CB (None where none exists, e.g. for the LQR oracle)."""
+    from risefly.errors import InputError
+
+    try:
+        return sdu_decomposition(plant.omega).D.tolist()
+    except InputError:
+        return None
