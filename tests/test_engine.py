@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from risefly.actuators import osprey_limits
-from risefly.controllers import RobustController
+from risefly.controllers import CONTROLLERS, RobustController
 from risefly.disturbances import Disturbance
 from risefly.engine import SimOptions, simulate, simulate_python
 from risefly.errors import InputError
@@ -170,7 +170,7 @@ def test_user_callable_extra_f_runs_in_python_loop():
     assert rec.ok and not np.allclose(rec.u, base.u)
 
 
-@pytest.mark.parametrize("name", ["robust_adaptive", "nn_robust", "mackunis2009", "lqr", "pid", "robust_selftuning"])
+@pytest.mark.parametrize("name", list(CONTROLLERS))
 def test_compiled_engine_matches_python_loop_for_every_controller(name):
     # the compiled loop and the Python-stepped protocol must agree for controllers that read the
     # reference signals (x_m, x_m', x_m'') and the plant state too

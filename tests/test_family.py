@@ -7,6 +7,7 @@ from risefly.controllers import (
     NeuralRobustController,
     RobustAdaptiveController,
     RobustOptimalController,
+    registry,
 )
 from risefly.controllers.adaptive import regressor_features, regressor_matrix, regressor_paths, true_parameters
 from risefly.engine import simulate
@@ -16,7 +17,7 @@ from risefly.scenario import load_scenario
 from risefly.sdu import sdu_decomposition
 
 FAMILY = ["robust", "robust_optimal", "robust_adaptive", "nn_robust"]
-ALL = [*FAMILY, "mackunis2009", "pid", "lqr"]
+ALL = list(registry.flyable())  # every controller but the tuning law
 
 
 def _n_ad(plant, xm_dot, xm_ddot):

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from risefly.cli import main
+from risefly.controllers import CONTROLLERS
 from risefly.errors import DivergedError, InputError
 from risefly.scenario import load_scenario
 from risefly.tuning import to_toml, tune_gains
@@ -64,10 +65,7 @@ def test_bad_tuning_and_family_input_exit_2(capsys, argv, msg):
     assert msg in err and err.count("\n") == 1
 
 
-@pytest.mark.parametrize(
-    "name",
-    ["robust", "robust_optimal", "robust_adaptive", "nn_robust", "mackunis2009", "pid", "lqr", "robust_selftuning"],
-)
+@pytest.mark.parametrize("name", list(CONTROLLERS))
 def test_every_controller_runs_from_the_cli(capsys, name):
     assert main(["simulate", "twin_rotor", "--controller", name, "--json", "--horizon", "5"]) == 0
     assert '"status": "ok"' in capsys.readouterr().out
