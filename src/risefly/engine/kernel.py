@@ -16,11 +16,10 @@ Status codes returned: 0 finished, 1 a state left the finite/bounded region, 2 a
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from risefly.controllers.dispatch import controller_step
 from risefly.controllers.layout import Field, Layout
-from risefly.jit import FAST, kernel
+from risefly.jit import kernel, loop
 
 #: One row of the record, per sample t_k: the only definition of its columns.
 RECORD_ROW = Layout(
@@ -38,7 +37,7 @@ RECORD_ROW = Layout(
 _record_offsets = RECORD_ROW.offsets_function()
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+@kernel
 def _row(M, i, v):
     """Row i of the matrix M times v."""
     acc = 0.0
@@ -47,7 +46,7 @@ def _row(M, i, v):
     return acc
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+@kernel
 def _row_at(M, i, v, offset):
     """Row i of the matrix M times v[offset : offset + M.shape[1]]."""
     acc = 0.0
@@ -56,7 +55,7 @@ def _row_at(M, i, v, offset):
     return acc
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@kernel  # inlined into the fast-math loop, whose flags it then takes anyway
 def _row_of(M, i, table, r):
     """Row i of the matrix M times row r of ``table`` (no view is created)."""
     acc = 0.0
@@ -65,13 +64,13 @@ def _row_of(M, i, table, r):
     return acc
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@kernel  # inlined into the fast-math loop, whose flags it then takes anyway
 def _take(W, o, size):
     """The view W[o : o + size] and the next offset."""
     return W[o : o + size], o + size
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+@kernel  # inlined into the fast-math loop, whose flags it then takes anyway
 def _nl(code, v):
     if code == 1:
         return np.sin(v)
@@ -86,7 +85,7 @@ def _nl(code, v):
     return v
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+@kernel
 def _derivative(x, xm, d_g, u, row, t, plant, reference, dist, dx, dxm, given, xm_dot):
     """Dx = A x + f(x, t) + B u + d(t), dxm = A_m x_m + B_m u_m; returns d_g' (airspeed after onset).
 
@@ -174,7 +173,7 @@ def _accumulate(stream, k, e, ym, u):
         ring_e[slot, i] = abs(e[i])
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+@loop
 def run_loop(plant, dist, reference, controller, signals, options, R, stream, carry):
     """Run samples k0..k1 of the closed loop, recording into ``R`` and/or streaming metrics.
 
