@@ -3,7 +3,8 @@
 ``risefly simulate [SCENARIO] [flags]`` runs one closed-loop simulation and prints its metrics;
 ``risefly tune [SCENARIO]`` self-tunes the robust gains, freezes them and re-runs;
 ``risefly reproduce`` runs every study of the thesis and writes the side-by-side report;
-``risefly linearize`` / ``risefly fly`` trim, linearise and fly a JSBSim aircraft.
+``risefly linearize`` / ``risefly fly`` trim, linearise and fly a JSBSim aircraft;
+``risefly check [SCENARIO]`` reports CB, D and the sampled-data gain bound without running.
 Exit codes: 0 success, 2 bad input (one line on stderr), 1 failure at run time (e.g. divergence).
 """
 
@@ -139,11 +140,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     from risefly.engine import simulate
     from risefly.metrics import compute_metrics
+    from risefly.preflight import announce
     from risefly.scenario import load_scenario
 
     sc = load_scenario(args.scenario, _overrides(args))
     if args.out:
         out = _writable(args.out)
+    warnings = announce(sc)  # pre-flight warnings (risefly check) on stderr; never stops the run
     rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
     metrics = compute_metrics(rec, sc.Q, sc.R) if rec.t.size else None
     payload: dict[str, Any] = {
@@ -158,6 +161,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "limits": sc.options.limits is not None,
         "metrics": metrics.as_dict() if metrics else {},
         "timing": {"simulate_s": rec.simulate_s},
+        "warnings": warnings,
     }
     if rec.failure:
         payload["failure"] = rec.failure
@@ -187,8 +191,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from risefly.scenario import load_scenario
     from risefly.tuning import tune_gains, write_scenario
 
+    from risefly.preflight import announce
+
     ov = _overrides(args)
     sc = load_scenario(args.scenario, ov)
+    warnings = announce(sc)
     K0 = _floats(args.from_K, "--from-K")
     beta0 = _floats(args.from_beta, "--from-beta")
     res = tune_gains(sc, K0, beta0, args.gamma_K, args.gamma_beta)
@@ -203,6 +210,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         "final_K_growth_pct_per_s": res.final_growth_per_s,
         "rms_error_tuned": res.frozen.rms_error,
         "rms_error_scenario_gains": res.scenario_gains.rms_error,
+        "warnings": warnings,
     }
     if args.out:
         data = dict(sc.data)
@@ -248,10 +256,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         for s in catalog.studies:
             print(f"{s.id:<30} chapter {s.chapter:<7} {s.kind:<15} {s.title}")
         return 0
+    from risefly.preflight import announce_studies
+
+    warnings = announce_studies(args.only)
     outcome = reproduce(args.out, args.only, args.quick, progress=not args.no_progress)
     c = outcome.summary["counts"]
     if args.json:
-        print(json.dumps({"report": str(outcome.path), "complete": outcome.complete, "counts": c}))
+        payload = {"report": str(outcome.path), "complete": outcome.complete, "counts": c, "warnings": warnings}
+        print(json.dumps(payload))
     else:
         slow = c["slowest_study"]
         lines = [
@@ -508,6 +520,9 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--out", help="directory for time series, metrics.json and figures")
     fl.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     fl.set_defaults(func=cmd_fly)
+    from risefly.preflight import cli as check_cli
+
+    check_cli.add_parser(sub)
     return parser
 
 

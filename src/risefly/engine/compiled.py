@@ -218,4 +218,9 @@ def simulate(
         "u_cmd": R[:, cu + m :],
     }
     meta = {"controller": controller.name, "controller_state": cstate}
-    return build_record(plant, opt.dt, np.arange(count) * opt.dt, series, elapsed, meta, status, index)
+    rec = build_record(plant, opt.dt, np.arange(count) * opt.dt, series, elapsed, meta, status, index)
+    if status != 0:  # name the sampled-data bound when a channel was past it (risefly check)
+        from risefly.preflight import divergence_hint
+
+        rec.failure += divergence_hint(plant, controller, opt)
+    return rec

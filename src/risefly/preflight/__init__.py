@@ -1,0 +1,11 @@
+"""Pre-flight checks of a scenario (``risefly check``) and the sampled-data gain bound.
+
+:mod:`.sampled` derives the criterion for the discrete loop the engine runs, :mod:`.laws` the
+linear part of each controller, :mod:`.check` the report's items, :mod:`.announce` the warnings
+the other commands print before a run.
+"""
+
+from risefly.preflight.announce import announce, announce_studies
+from risefly.preflight.check import Finding, check, check_scenario, divergence_hint, warnings_of
+
+__all__ = ["Finding", "announce", "announce_studies", "check", "check_scenario", "divergence_hint", "warnings_of"]

@@ -1,0 +1,76 @@
+"""The pre-flight warnings that ``simulate``, ``tune`` and ``reproduce`` print before running.
+
+A warning never stops a run; a check that fails for an unforeseen reason is skipped (the run is
+what the user asked for), and says so.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any, TextIO
+
+from risefly.preflight.check import check_scenario, warnings_of
+
+
+def scenario_warnings(sc: Any) -> list[str]:
+    """The warning (and error) lines of a built scenario."""
+    return warnings_of(check_scenario(sc))
+
+
+def announce(sc: Any, stream: TextIO | None = None) -> list[str]:
+    """Print the scenario's warnings on ``stream`` (default stderr), one line each; return them."""
+    stream = stream or sys.stderr
+    try:
+        lines = scenario_warnings(sc)
+    except Exception as exc:  # noqa: BLE001 (the check must never stop a run it only advises on)
+        lines = []
+        stream.write(f"risefly: pre-flight check skipped ({type(exc).__name__}: {exc})\n")
+    for line in lines:
+        stream.write(f"risefly: warning: {line}\n")
+    return lines
+
+
+def study_configurations(study: Any) -> list[dict[str, Any]]:
+    """The scenario overrides a catalogue study runs (one per controller or case)."""
+    from risefly.scenario import deep_update
+
+    base = dict(study.overrides)
+    if study.kind in ("limits", "sign_functions") or not study.scenario:
+        return []
+    if study.kind == "sweep":
+        specs = [dict(c["controller"]) for c in study.cases]
+    elif study.kind in ("compare", "initial_states", "robustness"):
+        specs = [dict(c) if isinstance(c, dict) else {"name": str(c)} for c in study.controllers]
+    else:
+        specs = [{}]
+    return [deep_update(base, {"controller": s}) if s else base for s in specs]
+
+
+def study_warnings(study: Any) -> list[str]:
+    """The distinct warning lines of every configuration a study runs, prefixed by the study id."""
+    from risefly.scenario import load_scenario
+
+    out: list[str] = []
+    for ov in study_configurations(study):
+        sc = load_scenario(study.scenario, ov)
+        for line in scenario_warnings(sc):
+            text = f"study {study.id} ({sc.controller.name}): {line}"
+            if text not in out:
+                out.append(text)
+    return out
+
+
+def announce_studies(only: str | None, stream: TextIO | None = None) -> list[str]:
+    """Print the warnings of the studies ``reproduce --only`` selects; return them."""
+    from risefly.studies import load_catalog
+
+    stream = stream or sys.stderr
+    lines: list[str] = []
+    for study in load_catalog().select(only):
+        try:
+            lines += study_warnings(study)
+        except Exception as exc:  # noqa: BLE001 (the study itself reports its own errors when it runs)
+            stream.write(f"risefly: pre-flight check of study {study.id} skipped ({type(exc).__name__}: {exc})\n")
+    for line in lines:
+        stream.write(f"risefly: warning: {line}\n")
+    return lines
