@@ -324,7 +324,8 @@ def loop_finding(spec: LoopSpec) -> Finding | None:
     dt_lim = loop_dt_limit(spec)
     data["dt_limit"] = dt_lim
     if rho <= 1.0 + TOL:
-        msg = f"spectral radius of the sampled loop {rho:.6f} < 1 (linear part, Sgn term left out)"
+        rel = "<" if rho < 1.0 - 1e-7 else "<= 1 (a marginal mode the gains do not move),"
+        msg = f"spectral radius of the sampled loop {rho:.6f} {rel if rel != '<' else '< 1'} (linear part, Sgn term left out)"
         if np.isfinite(dt_lim):
             msg += f"; it reaches 1 at dt = {_ms(dt_lim)}"
         return Finding("closed loop", "ok", msg, data)
