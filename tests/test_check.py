@@ -181,8 +181,9 @@ def test_cli_text_and_error_exit(tmp_path):
     assert res.returncode == 1 and "ERROR" in res.stdout and "reorder the outputs" in res.stdout
 
 
-@pytest.mark.parametrize("argv", [("check", "no_such_scenario"), ("check", "osprey", "--dt", "-1"),
-                                  ("check", "osprey", "--gain", "K")])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv", [("check", "no_such_scenario"), ("check", "osprey", "--dt", "-1"), ("check", "osprey", "--gain", "K")]
+)
 def test_cli_bad_input_is_one_line_exit_2(argv):
     res = cli(*argv)
     assert res.returncode == 2
@@ -191,8 +192,17 @@ def test_cli_bad_input_is_one_line_exit_2(argv):
 
 def test_simulate_warns_runs_and_names_the_bound_on_divergence():
     # a warning never stops a run: the limited rig experiment stays bounded and finishes
-    res = cli("simulate", "twin_rotor_experiment", "--controller", "robust_optimal", "--gain", "R=0.01",
-              "--horizon", "2", "--json")  # fmt: skip
+    res = cli(
+        "simulate",
+        "twin_rotor_experiment",
+        "--controller",
+        "robust_optimal",
+        "--gain",
+        "R=0.01",
+        "--horizon",
+        "2",
+        "--json",
+    )
     assert res.returncode == 0, res.stderr
     payload = json.loads(res.stdout)
     assert payload["status"] == "ok" and any("pitch_rate" in w for w in payload["warnings"])

@@ -188,10 +188,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Run ``risefly tune``: self-tune K and beta, freeze, re-run, write the tuned scenario."""
+    from risefly.preflight import announce
     from risefly.scenario import load_scenario
     from risefly.tuning import tune_gains, write_scenario
-
-    from risefly.preflight import announce
 
     ov = _overrides(args)
     sc = load_scenario(args.scenario, ov)

@@ -219,8 +219,9 @@ def channel_bounds(spec: LoopSpec) -> list[ChannelBound] | None:
         return None
     g, a = _channel_g(spec), _own_coefficient(spec.plant)
     return [
-        ChannelBound(float(g[i]), float(a[i]), float(gains.k_p[i]), float(gains.k_h[i]), spec.dt, spec.method,
-                     int(spec.substeps))  # fmt: skip
+        ChannelBound(
+            float(g[i]), float(a[i]), float(gains.k_p[i]), float(gains.k_h[i]), spec.dt, spec.method, int(spec.substeps)
+        )
         for i in range(spec.controller.m)
     ]
 
@@ -252,8 +253,15 @@ def channel_findings(spec: LoopSpec) -> list[Finding]:
             f" (exact limit {b.number_limit():.4g}"
         )
         if b.g <= 0:
-            out.append(Finding(f"sampled {name}", "warning", f"{name}: d_i {sym} = {b.g:.3g} <= 0: the "
-                               "per-channel loop has positive feedback; see the CB and closed-loop items", data))
+            out.append(
+                Finding(
+                    f"sampled {name}",
+                    "warning",
+                    f"{name}: d_i {sym} = {b.g:.3g} <= 0: the "
+                    "per-channel loop has positive feedback; see the CB and closed-loop items",
+                    data,
+                )
+            )
             continue
         k_lim = b.gain_limit()
         dt_lim = b.dt_limit()
@@ -317,15 +325,19 @@ def loop_finding(spec: LoopSpec) -> Finding | None:
     rho_fine = loop_radius(spec, spec.dt / 100.0)
     data: dict[str, Any] = {"radius": rho, "radius_at_dt_over_100": rho_fine}
     if rho_fine > 1.0 + TOL:
-        return Finding("closed loop", "ok" if rho <= 1.0 + TOL else "warning",
-                       f"the linear part of the loop (Sgn term left out) has spectral radius {rho:.5f} at dt and "
-                       f"{rho_fine:.5f} at dt/100: not a sample-time effect (the nonlinear terms or the Sgn term must "
-                       "stabilise it, or the model is not stabilisable by this law)", data)  # fmt: skip
+        return Finding(
+            "closed loop",
+            "ok" if rho <= 1.0 + TOL else "warning",
+            f"the linear part of the loop (Sgn term left out) has spectral radius {rho:.5f} at dt and "
+            f"{rho_fine:.5f} at dt/100: not a sample-time effect (the nonlinear terms or the Sgn term must "
+            "stabilise it, or the model is not stabilisable by this law)",
+            data,
+        )
     dt_lim = loop_dt_limit(spec)
     data["dt_limit"] = dt_lim
     if rho <= 1.0 + TOL:
-        rel = "<" if rho < 1.0 - 1e-7 else "<= 1 (a marginal mode the gains do not move),"
-        msg = f"spectral radius of the sampled loop {rho:.6f} {rel if rel != '<' else '< 1'} (linear part, Sgn term left out)"
+        rel = "< 1" if rho < 1.0 - 1e-7 else "<= 1 (a marginal mode the gains do not move)"
+        msg = f"spectral radius of the sampled loop {rho:.6f} {rel} (linear part, Sgn term left out)"
         if np.isfinite(dt_lim):
             msg += f"; it reaches 1 at dt = {_ms(dt_lim)}"
         return Finding("closed loop", "ok", msg, data)
@@ -383,13 +395,23 @@ def reference_finding(reference: Any, dt: float, method: str, substeps: int) -> 
             return bool(np.all(_amplification(lam[stable_modes], T / substeps, method) <= 1.0 + TOL))
 
         dt_lim = longest_stable_dt(ok, dt)
-        return Finding("reference model", "warning", f"eigenvalues of A_m: {text}; {method} with h = {h:g} s "
-                       f"amplifies the mode |lambda| = {worst:.4g} (|{method} factor| = {float(np.max(amp)):.4g} > 1): "
-                       f"the reference itself blows up; dt below {_ms(dt_lim)} or more substeps", data)  # fmt: skip
+        return Finding(
+            "reference model",
+            "warning",
+            f"eigenvalues of A_m: {text}; {method} with h = {h:g} s "
+            f"amplifies the mode |lambda| = {worst:.4g} (|{method} factor| = {float(np.max(amp)):.4g} > 1): "
+            f"the reference itself blows up; dt below {_ms(dt_lim)} or more substeps",
+            data,
+        )
     if fast * dt > 1.0:
-        return Finding("reference model", "warning", f"eigenvalues of A_m: {text}; the fastest mode's time constant "
-                       f"{1 / fast:.3g} s is shorter than dt = {dt:g} s: the loop cannot follow it; lower dt below "
-                       f"{_ms(1 / fast)}", data)  # fmt: skip
+        return Finding(
+            "reference model",
+            "warning",
+            f"eigenvalues of A_m: {text}; the fastest mode's time constant "
+            f"{1 / fast:.3g} s is shorter than dt = {dt:g} s: the loop cannot follow it; lower dt below "
+            f"{_ms(1 / fast)}",
+            data,
+        )
     per = f"{1 / (fast * dt):.0f} samples" if fast > 0 else "no finite time constant"
     return Finding("reference model", "ok", f"eigenvalues of A_m: {text}; fastest time constant = {per}", data)
 
@@ -426,21 +448,33 @@ def limits_finding(plant: Plant, limits: Any, ref: _RefSignals, x0: np.ndarray |
         if peak[j] > limits.saturation[j]:
             over.append(f"{name} needs about {peak[j]:.3g} {unit} but saturates at {limits.saturation[j]:.3g}")
     if over:
-        return Finding("limits", "warning", "to follow the reference (nominal linear model): " + "; ".join(over)
-                       + ": expect saturation and integral wind-up; make the commands smaller or slower", data)  # fmt: skip
+        return Finding(
+            "limits",
+            "warning",
+            "to follow the reference (nominal linear model): "
+            + "; ".join(over)
+            + ": expect saturation and integral wind-up; make the commands smaller or slower",
+            data,
+        )
     share = float(np.max(peak / limits.saturation))
-    fast = [f"{name} {rate[j]:.3g}/s (limit {limits.rate[j]:.3g})" for j, name in enumerate(plant.inputs)
-            if rate[j] > limits.rate[j]]  # fmt: skip
+    fast = [
+        f"{name} {rate[j]:.3g}/s (limit {limits.rate[j]:.3g})"
+        for j, name in enumerate(plant.inputs)
+        if rate[j] > limits.rate[j]
+    ]
     # a step in the commands needs an input step: the rate limit then shapes it, which is what it is for
     note = f"; rates above the rate limits where the commands step: {', '.join(fast)}" if fast else ""
-    return Finding("limits", "ok", f"the reference needs at most {100 * share:.0f} % of any input's saturation "
-                   f"(nominal linear model){note}", data)  # fmt: skip
+    return Finding(
+        "limits",
+        "ok",
+        f"the reference needs at most {100 * share:.0f} % of any input's saturation (nominal linear model){note}",
+        data,
+    )
 
 
 # ----------------------------------------------------------------------------------- scenario
 def loop_spec(plant: Plant, controller: Any, options: Any, reference: Any = None) -> LoopSpec:
-    """The :class:`LoopSpec` of a plant, controller and SimOptions (the adaptive regressor's size
-    from the reference, when given)."""
+    """The :class:`LoopSpec` of a plant, controller and SimOptions (regressor size from ``reference``)."""
     power = 0.0
     if reference is not None and controller.name == "robust_adaptive":
         power = _feature_power(controller, plant, _reference_signals(reference, options.horizon, options.dt))
@@ -484,8 +518,11 @@ def _plant_only(source: str | Path | None, overrides: Mapping[str, Any] | None) 
 
     ov = dict(overrides or {})
     if source is None:
-        data, base = scn.read_scenario(ov.get("plant", "osprey")) if isinstance(ov.get("plant", "osprey"), str) and \
-            ov.get("plant", "osprey") in scn.PLANTS else ({}, None)  # fmt: skip
+        data, base = (
+            scn.read_scenario(ov.get("plant", "osprey"))
+            if isinstance(ov.get("plant", "osprey"), str) and ov.get("plant", "osprey") in scn.PLANTS
+            else ({}, None)
+        )
     else:
         data, base = scn.read_scenario(source)
     return scn._plant(scn.deep_update(data, ov), base)
@@ -493,8 +530,11 @@ def _plant_only(source: str | Path | None, overrides: Mapping[str, Any] | None) 
 
 def warnings_of(findings: list[Finding]) -> list[str]:
     """The messages of the warning and error items, as one line each."""
-    return [f"{f.item}: {f.message}" if not f.message.startswith(f.item.split()[-1]) else f.message
-            for f in findings if f.verdict != "ok"]  # fmt: skip
+    return [
+        f"{f.item}: {f.message}" if not f.message.startswith(f.item.split()[-1]) else f.message
+        for f in findings
+        if f.verdict != "ok"
+    ]
 
 
 def divergence_hint(plant: Plant, controller: Any, options: Any) -> str:

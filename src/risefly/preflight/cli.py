@@ -15,7 +15,9 @@ _MARK = {"ok": "ok", "warning": "WARNING", "error": "ERROR"}
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``check`` on the ``risefly`` subcommand parsers."""
-    p = subparsers.add_parser("check", help="pre-flight report of a scenario (CB, D, sampled-data bound) without running it")
+    p = subparsers.add_parser(
+        "check", help="pre-flight report of a scenario (CB, D, sampled-data bound) without running it"
+    )
     p.add_argument("scenario", nargs="?", default=None, help="shipped scenario name or a TOML file")
     p.add_argument("--plant", help="built-in plant or a plant TOML file")
     p.add_argument("--controller", help="controller to check (as simulate --controller)")
@@ -37,8 +39,11 @@ def run(args: argparse.Namespace) -> int:
 
     ov = _overrides(args)
     findings = check(args.scenario, ov)
-    verdict = "error" if any(f.verdict == "error" for f in findings) else (
-        "warning" if any(f.verdict == "warning" for f in findings) else "ok")  # fmt: skip
+    verdict = (
+        "error"
+        if any(f.verdict == "error" for f in findings)
+        else ("warning" if any(f.verdict == "warning" for f in findings) else "ok")
+    )
     if args.json:
         payload = {
             "scenario": args.scenario,

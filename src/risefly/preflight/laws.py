@@ -6,7 +6,8 @@ out), and the per-channel gains (k_p, k_h) on e_i used by the scalar criterion:
 
 - robust family (3.16)-(3.18), (4.19), (5.5), (6.5): k_p = K_i (+ (R^-1)_ii for the robust optimal
   law), k_h = K_i Lambda_i; the learning feed-forward of the adaptive and NN laws acts one sample
-  late (no gain on e_k) and is left out, its integral-gain bound Gamma |Y|^2 reported; the self-tuning law at its ceiling K_max where one is set, else at K(0);
+  late (no gain on e_k) and is left out, its integral-gain bound Gamma |Y|^2 reported; the
+  self-tuning law at its ceiling K_max where one is set, else at K(0);
 - pid: k_p = Kp_i plus the derivative's gain at the Nyquist frequency, 2 Kd_i / (2 tau_d + dt)
   (backward difference filtered by v += dt/(tau_d + dt)(raw - v): at z = -1 raw = -2 e / dt and the
   filter passes a / (2 - a) of it), k_h = Ki_i;

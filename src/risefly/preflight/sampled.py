@@ -209,7 +209,7 @@ class ChannelBound:
 
     @property
     def number(self) -> float:
-        """dt |Omega_ii| k_p, the simple sampled-data number."""
+        """Dt |Omega_ii| k_p, the simple sampled-data number."""
         return self.dt * abs(self.g) * self.k_p
 
     def coefficients(self, k_p: float | None = None, dt: float | None = None) -> tuple[float, float, float]:

@@ -160,7 +160,14 @@ _DRAW: dict[str, Callable[[dict[str, Any], dict[str, Any]], Any]] = {
     "compare_error": _compare_error,
     "sign_functions": _sign_functions,
     "robustness": _robustness,
+    "sampling": lambda spec, data: _sampling(spec, data),
 }
+
+
+def _sampling(spec: dict[str, Any], data: dict[str, Any]):
+    from risefly.preflight.study import draw_sampling
+
+    return draw_sampling(spec, data)
 
 
 def draw(spec: dict[str, Any], data: dict[str, Any], path: Path, dpi: int = 90) -> Path:

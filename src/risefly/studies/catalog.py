@@ -16,7 +16,7 @@ from typing import Any
 from risefly.errors import InputError
 
 #: What a study can be (see the header of ``thesis_studies.toml``).
-KINDS = ("run", "initial_states", "sweep", "compare", "sign_functions", "robustness", "limits")
+KINDS = ("run", "initial_states", "sweep", "compare", "sign_functions", "robustness", "limits", "sampling")
 
 #: Figure types the report can draw.
 PLOTS = (
@@ -31,6 +31,7 @@ PLOTS = (
     "compare_error",
     "sign_functions",
     "robustness",
+    "sampling",
 )
 
 #: Robustness draws per controller in ``--quick`` mode.
@@ -43,7 +44,7 @@ CHAPTERS = {
     "5": "Chapter 5 - Robust adaptive control",
     "6": "Chapter 6 - Neural-network robust control",
     "7": "Chapter 7 - Comparison",
-    "beyond": "Beyond the thesis - limits applied, robustness to model error",
+    "beyond": "Beyond the thesis - limits applied, robustness to model error, the sampled-data bound",
 }
 
 

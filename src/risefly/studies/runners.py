@@ -311,6 +311,10 @@ def run_study(
     elif study.kind == "limits":
         result.tables = _limits_tables(study, catalog)
         result.description = "The limits risefly applies in its limits mode (`--limits`), beside the thesis' tables."
+    elif study.kind == "sampling":  # the sampled-data bound against simulations (risefly.preflight.study)
+        from risefly.preflight.study import run_sampling
+
+        data["sampling"], result.tables, result.description = run_sampling(ctx)
     elif study.kind == "sign_functions":
         data["tanh_gain"] = study.tanh_gain
         result.description = f"Sgn(e) of (3.17) and tanh({study.tanh_gain:g} e), used on the rig (Sec. 3.5)."
