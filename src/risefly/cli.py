@@ -255,10 +255,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         for s in catalog.studies:
             print(f"{s.id:<30} chapter {s.chapter:<7} {s.kind:<15} {s.title}")
         return 0
-    from risefly.preflight import announce_studies
+    from risefly.preflight import announce_study
 
-    warnings = announce_studies(args.only)
-    outcome = reproduce(args.out, args.only, args.quick, progress=not args.no_progress)
+    warnings: list[str] = []  # each study's pre-flight warnings, printed on stderr as it starts
+    on_study = lambda study: warnings.extend(announce_study(study))  # noqa: E731
+    outcome = reproduce(args.out, args.only, args.quick, progress=not args.no_progress, on_study=on_study)
     c = outcome.summary["counts"]
     if args.json:
         payload = {"report": str(outcome.path), "complete": outcome.complete, "counts": c, "warnings": warnings}

@@ -60,17 +60,21 @@ def study_warnings(study: Any) -> list[str]:
     return out
 
 
+def announce_study(study: Any, stream: TextIO | None = None) -> list[str]:
+    """Print the warnings of one catalogue study on ``stream`` (default stderr); return them."""
+    stream = stream or sys.stderr
+    try:
+        lines = study_warnings(study)
+    except Exception as exc:  # noqa: BLE001 (the study itself reports its own errors when it runs)
+        stream.write(f"risefly: pre-flight check of study {study.id} skipped ({type(exc).__name__}: {exc})\n")
+        return []
+    for line in lines:
+        stream.write(f"risefly: warning: {line}\n")
+    return lines
+
+
 def announce_studies(only: str | None, stream: TextIO | None = None) -> list[str]:
     """Print the warnings of the studies ``reproduce --only`` selects; return them."""
     from risefly.studies import load_catalog
 
-    stream = stream or sys.stderr
-    lines: list[str] = []
-    for study in load_catalog().select(only):
-        try:
-            lines += study_warnings(study)
-        except Exception as exc:  # noqa: BLE001 (the study itself reports its own errors when it runs)
-            stream.write(f"risefly: pre-flight check of study {study.id} skipped ({type(exc).__name__}: {exc})\n")
-    for line in lines:
-        stream.write(f"risefly: warning: {line}\n")
-    return lines
+    return [line for study in load_catalog().select(only) for line in announce_study(study, stream)]

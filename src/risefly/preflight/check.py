@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -197,6 +198,11 @@ class LoopSpec:
     substeps: int = 1
     feature_power: float = 0.0
 
+    @cached_property
+    def reduced(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The plant's controllable and observable part (computed once)."""
+        return minimal_part(self.plant.A, self.plant.B, self.plant.C)
+
 
 def _channel_g(spec: LoopSpec) -> np.ndarray:
     om = spec.plant.omega
@@ -299,7 +305,7 @@ def _loop_matrix(spec: LoopSpec, dt: float, scale: np.ndarray | None = None) -> 
     plant, ctrl = spec.plant, spec.controller
     law = linear_law(ctrl, dt, spec.feature_power, scale)
     if law.Dx is None:
-        A, B, C = minimal_part(plant.A, plant.B, plant.C)
+        A, B, C = spec.reduced
     else:
         A, B, C = plant.A, plant.B, plant.C
     return closed_loop(A, B, C, law, dt, spec.method, spec.substeps)
@@ -311,7 +317,7 @@ def loop_radius(spec: LoopSpec, dt: float | None = None, scale: np.ndarray | Non
 
 
 def loop_dt_limit(spec: LoopSpec) -> float:
-    """The first dt (from small) at which the whole sampled loop loses stability."""
+    """The sample time nearest ``spec.dt`` at which the whole sampled loop loses stability."""
     return longest_stable_dt(lambda T: loop_radius(spec, T) < 1.0 + TOL, spec.dt)
 
 

@@ -222,8 +222,10 @@ class ChannelBound:
         return 1.0, -(1.0 + phi - c), phi - c + c * ell
 
     def radius(self, k_p: float | None = None, dt: float | None = None) -> float:
-        """Largest root modulus of p(z)."""
-        return float(np.max(np.abs(np.roots(self.coefficients(k_p, dt)))))
+        """Largest root modulus of p(z) (the quadratic formula, in complex arithmetic)."""
+        _, a1, a0 = self.coefficients(k_p, dt)
+        root = np.sqrt(complex(a1 * a1 - 4.0 * a0))
+        return max(abs((-a1 + root) / 2.0), abs((-a1 - root) / 2.0))
 
     def number_limit(self) -> float:
         """The exact limit of :attr:`number` at this dt: c_max |g| dt / (gamma g) (Jury, p(-1) = 0)."""
@@ -262,29 +264,31 @@ def _largest(ok: Callable[[float], bool], x0: float, iterations: int = 60) -> fl
     for _ in range(iterations):
         mid = np.sqrt(lo * hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-        if hi / lo < 1.0 + 1e-6:
+        if hi / lo < 1.0 + 1e-5:
             break
     return lo
 
 
-def longest_stable_dt(ok: Callable[[float], bool], dt: float, grid: int = 48) -> float:
-    """The first dt (scanning up from dt / 1000) at which ``ok`` fails, refined by bisection.
+def longest_stable_dt(ok: Callable[[float], bool], dt: float, factor: float = 1.25, rtol: float = 1e-4) -> float:
+    """The sample time nearest ``dt`` at which ``ok`` changes from holding to failing.
 
-    A stable loop can lose and regain stability as dt grows (aliasing); the first break is the
-    one that matters. Returns inf when ``ok`` holds up to 100 dt, 0 when it fails at dt / 1000.
+    Scans up from dt (when ``ok(dt)``) or down from it (when not) by ``factor``, then bisects to
+    ``rtol``. A loop can regain stability at longer dt (aliasing); the break nearest dt is the one
+    that matters. Returns inf when ``ok`` holds up to 100 dt, 0 when it fails down to dt / 1000.
     """
-    ts = dt * np.logspace(-3, 2, grid)
-    if not ok(ts[0]):
-        return 0.0
-    prev = ts[0]
-    for T in ts[1:]:
-        if not ok(T):
-            lo, hi = prev, T
-            for _ in range(50):
-                mid = np.sqrt(lo * hi)
-                lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-                if hi / lo < 1.0 + 1e-6:
-                    break
-            return lo
-        prev = T
-    return np.inf
+    if ok(dt):
+        lo, hi = dt, dt * factor
+        while ok(hi):
+            if hi > 100.0 * dt:
+                return np.inf
+            lo, hi = hi, hi * factor
+    else:
+        lo, hi = dt / factor, dt
+        while not ok(lo):
+            if lo < dt / 1000.0:
+                return 0.0
+            lo, hi = lo / factor, lo
+    while hi / lo > 1.0 + rtol:
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo

@@ -13,6 +13,7 @@ import platform
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -20,7 +21,7 @@ from typing import Any, TextIO
 
 from risefly.errors import InputError, RiseflyError
 from risefly.report.html import write_report
-from risefly.studies.catalog import load_catalog
+from risefly.studies.catalog import Study, load_catalog
 from risefly.studies.results import StudyResult
 from risefly.studies.runners import run_study
 
@@ -83,6 +84,7 @@ def reproduce(
     quick: bool = False,
     progress: bool = True,
     stream: TextIO | None = None,
+    on_study: Callable[[Study], object] | None = None,
 ) -> ReproduceOutcome:
     """Run the thesis' studies (all, or those picked by ``only``) and write the report.
 
@@ -98,6 +100,9 @@ def reproduce(
         Show a progress bar per study on ``stream``.
     stream : text stream, optional
         Where progress goes (default stderr).
+    on_study : callable, optional
+        Called with each study just before it runs (``risefly reproduce`` prints its pre-flight
+        warnings there).
 
     Returns
     -------
@@ -116,6 +121,8 @@ def reproduce(
     interrupted = False
     try:
         for study in studies:
+            if on_study is not None:
+                on_study(study)
             t0 = time.perf_counter()
             with _progress(study.simulations(quick), study.id, progress, stream) as bar:
                 try:
