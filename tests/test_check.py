@@ -211,3 +211,20 @@ def test_simulate_warns_runs_and_names_the_bound_on_divergence():
     assert res.returncode == 1
     last = res.stderr.strip().splitlines()[-1]
     assert "diverged" in last and "past the sampled-data bound on roll_rate" in last
+
+
+def test_flight_loop_check_uses_the_exact_zoh_map():
+    # a JSBSim aircraft's loop: the linearisation with the exact one-sample map; the same gain
+    # is past the bound at 100 Hz and not at 1 kHz (no JSBSim needed for the criterion itself)
+    from risefly.models import builtin_plant
+    from risefly.preflight.check import loop_findings
+    from risefly.scenario import build_controller
+
+    plant = builtin_plant("twin_rotor")
+    ctrl = build_controller({"name": "robust", "K": 15.0, "beta": 1.0, "Lambda": 2.0}, plant)
+    fast = loop_findings(plant, ctrl, 0.001)
+    slow = loop_findings(plant, ctrl, 0.01)
+    assert warnings_of(fast) == []
+    assert any(f.item == "sampled pitch_rate" and f.verdict == "warning" for f in slow)
+    limit = next(f for f in slow if f.item == "sampled pitch_rate").data["knob_limit"]
+    assert limit == pytest.approx(2.0 / (0.01 * 25.49), rel=0.05)

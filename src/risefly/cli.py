@@ -404,6 +404,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         "disturbances": {"wind_kt": wind, "gust_fps": args.gust, "turbulence": args.turbulence},
         "metrics": metrics.as_dict() if metrics else {},
         "timing": {"simulate_s": rec.simulate_s, "controller_s": flight.controller_s, "fdm_s": flight.fdm_s},
+        "warnings": flight.warnings,
     }
     if failure:
         payload["failure"] = failure

@@ -77,6 +77,7 @@ class Flight:
     observed: dict[str, np.ndarray] = field(default_factory=dict)
     controller_s: float = 0.0
     fdm_s: float = 0.0
+    warnings: list[str] = field(default_factory=list)  # pre-flight check on the linearisation
 
 
 def manoeuvre_specs(outputs: tuple[str, ...], overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
@@ -197,7 +198,16 @@ def fly(
     from risefly.sdu import sdu_decomposition
 
     D = np.asarray(sdu_decomposition(linear.omega).D, dtype=float).tolist()
-    return _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon)
+    from risefly.preflight import announce_loop
+
+    warnings = announce_loop(linear, ctrl, dt)  # risefly check on the linearisation, before flying
+    try:
+        flight = _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon)
+    except FlightDivergedError as exc:
+        exc.flight.warnings = warnings
+        raise
+    flight.warnings = warnings
+    return flight
 
 
 def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon) -> Flight:

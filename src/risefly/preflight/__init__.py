@@ -5,12 +5,13 @@ linear part of each controller, :mod:`.check` the report's items, :mod:`.announc
 the other commands print before a run.
 """
 
-from risefly.preflight.announce import announce, announce_studies, announce_study
+from risefly.preflight.announce import announce, announce_loop, announce_studies, announce_study
 from risefly.preflight.check import Finding, check, check_scenario, divergence_hint, warnings_of
 
 __all__ = [
     "Finding",
     "announce",
+    "announce_loop",
     "announce_studies",
     "announce_study",
     "check",

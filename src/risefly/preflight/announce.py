@@ -30,6 +30,21 @@ def announce(sc: Any, stream: TextIO | None = None) -> list[str]:
     return lines
 
 
+def announce_loop(plant: Any, controller: Any, dt: float, stream: TextIO | None = None) -> list[str]:
+    """Print the warnings of a plant (a JSBSim aircraft's linearisation) and controller; return them."""
+    from risefly.preflight.check import loop_findings
+
+    stream = stream or sys.stderr
+    try:
+        lines = warnings_of(loop_findings(plant, controller, dt))
+    except Exception as exc:  # noqa: BLE001 (advice only)
+        lines = []
+        stream.write(f"risefly: pre-flight check skipped ({type(exc).__name__}: {exc})\n")
+    for line in lines:
+        stream.write(f"risefly: warning: {line}\n")
+    return lines
+
+
 def study_configurations(study: Any) -> list[dict[str, Any]]:
     """The scenario overrides a catalogue study runs (one per controller or case)."""
     from risefly.scenario import deep_update

@@ -503,6 +503,18 @@ def check_scenario(sc: Any) -> list[Finding]:
     return findings
 
 
+def loop_findings(plant: Plant, controller: Any, dt: float, method: str = "exact", substeps: int = 1) -> list[Finding]:
+    """The ``CB``, per-channel and closed-loop items for a plant and controller (no scenario).
+
+    Used for a JSBSim aircraft with its linearisation as the plant: JSBSim integrates many steps
+    per control sample, so the one-sample map is the exact zero-order-hold discretisation.
+    """
+    spec = LoopSpec(plant, controller, dt, method, substeps)
+    findings = [omega_finding(plant), *channel_findings(spec)]
+    loop = loop_finding(spec)
+    return findings + ([loop] if loop is not None else [])
+
+
 def check(source: str | Path | None, overrides: Mapping[str, Any] | None = None) -> list[Finding]:
     """Every item for a shipped scenario name or TOML path with ``overrides`` (as ``simulate`` takes them).
 
