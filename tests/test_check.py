@@ -228,3 +228,10 @@ def test_flight_loop_check_uses_the_exact_zoh_map():
     assert any(f.item == "sampled pitch_rate" and f.verdict == "warning" for f in slow)
     limit = next(f for f in slow if f.item == "sampled pitch_rate").data["knob_limit"]
     assert limit == pytest.approx(2.0 / (0.01 * 25.49), rel=0.05)
+
+
+def test_tune_prints_the_warnings_before_running_and_in_json():
+    res = cli("tune", "osprey", "--dt", "0.005", "--horizon", "2", "--json")
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.startswith("risefly: warning: roll_rate")
+    assert any("lower K on roll_rate below" in w for w in json.loads(res.stdout)["warnings"])
