@@ -65,7 +65,7 @@ def _sim_break(name, lo, hi, overrides=None, iterations=9):
     """The dt (bisection) between a run that tracks and one that diverges within the horizon."""
 
     def diverges(dt):
-        sc = load_scenario(name, {"dt": dt, **(overrides or {})})
+        sc = load_scenario(name, {**(overrides or {}), "dt": dt})
         return not simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options).ok
 
     assert not diverges(lo) and diverges(hi)
@@ -76,18 +76,28 @@ def _sim_break(name, lo, hi, overrides=None, iterations=9):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["osprey", "twin_rotor"])
-def test_predicted_break_matches_simulated_divergence(name):
-    sc = load_scenario(name)
+@pytest.mark.parametrize(
+    ("name", "overrides"),
+    [
+        ("osprey", {}),
+        ("twin_rotor", {}),
+        ("twin_rotor", {"integrator": "rk4", "substeps": 4}),
+        ("twin_rotor", {"controller": {"name": "pid"}}),
+        ("twin_rotor", {"controller": {"name": "lqr"}}),
+    ],
+)
+def test_predicted_break_matches_simulated_divergence(name, overrides):
+    sc = load_scenario(name, overrides)
     spec = loop_spec(sc.plant, sc.controller, sc.options)
     predicted = loop_dt_limit(spec)
-    channel = min(f.data["dt_limit"] for f in check_scenario(sc) if f.item.startswith("sampled"))
-    simulated = _sim_break(name, 0.5 * predicted, 1.5 * predicted)
-    # the whole-loop matrix: within 5 % (a run just past the bound grows too slowly to blow up in 10 s,
-    # so the simulated break can only sit above it); the per-channel number within 10 %
+    simulated = _sim_break(name, 0.5 * predicted, 1.5 * predicted, overrides)
+    # the whole-loop matrix: within 5 % (a run just past the bound grows too slowly to blow up in
+    # its horizon, so the simulated break can only sit above it)
     assert predicted <= simulated * 1.001
     assert simulated == pytest.approx(predicted, rel=0.05)
-    assert simulated == pytest.approx(channel, rel=0.10)
+    if sc.controller.name == "robust":  # the per-channel number (dominant Omega_ii only): within 10 %
+        channel = min(f.data["dt_limit"] for f in check_scenario(sc) if f.item.startswith("sampled"))
+        assert simulated == pytest.approx(channel, rel=0.10)
 
 
 # ------------------------------------------------------------------------------ the two cases
@@ -115,6 +125,20 @@ def test_rig_experiment_robust_optimal_warns_on_pitch_rate():
     assert len(pitch) == 1 and not _warnings(findings, "sampled yaw_rate")
     assert "2.7" in pitch[0].message and "raise R on pitch_rate above" in pitch[0].message
     assert pitch[0].data["k_p"] == pytest.approx(106.0)
+    # the chatter is real, and the fix the check names removes it
+    R_min = 1.0 / (pitch[0].data["k_p_limit"] - 6.0)
+    assert f"above {R_min:.3g}" in pitch[0].message
+
+    def pitch_rms(R):
+        sc = load_scenario("twin_rotor_experiment", {"controller": {"name": "robust_optimal", "R": R}})
+        rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
+        assert rec.ok
+        return float(np.sqrt(np.mean(rec.e[rec.e.shape[0] // 2 :, 0] ** 2))), sc
+
+    chatter, _ = pitch_rms(0.01)
+    fixed, sc = pitch_rms(1.05 * R_min)
+    assert chatter > 0.1 and fixed < 0.01 * chatter
+    assert warnings_of(check_scenario(sc)) == []
 
 
 @pytest.mark.slow
