@@ -532,18 +532,17 @@ def check(source: str | Path | None, overrides: Mapping[str, Any] | None = None)
 
 
 def _plant_only(source: str | Path | None, overrides: Mapping[str, Any] | None) -> Plant:
+    """The scenario's plant alone (its controller cannot be built without D)."""
     from risefly import scenario as scn
 
     ov = dict(overrides or {})
-    if source is None:
-        data, base = (
-            scn.read_scenario(ov.get("plant", "osprey"))
-            if isinstance(ov.get("plant", "osprey"), str) and ov.get("plant", "osprey") in scn.PLANTS
-            else ({}, None)
-        )
-    else:
+    data: dict[str, Any] = {}
+    base = None
+    if source is not None:
         data, base = scn.read_scenario(source)
-    return scn._plant(scn.deep_update(data, ov), base)
+    elif isinstance(ov.get("plant", "osprey"), str) and ov.get("plant", "osprey") in scn.PLANTS:
+        data, base = scn.read_scenario(ov.get("plant", "osprey"))
+    return scn._plant(scn.deep_update(data, ov), base)  # the scenario module's own plant reader
 
 
 def warnings_of(findings: list[Finding]) -> list[str]:
