@@ -56,9 +56,11 @@ angles) removed first (they keep their open-loop eigenvalue whatever the gains):
 
     [x; s]_{k+1} = [[Phi + Gamma Dc C, Gamma Cc], [Bc C, Ac]] [x; s]_k,   u_k = Cc s_k + Dc e_k.
 
-It is stable iff its spectral radius is below 1. Couplings (off-diagonal Omega, the plant's other
-modes) move the break point away from the per-channel one; the tests compare both with where the
-simulated loop diverges.
+(plus Gamma Dx in the top-left block for the LQR oracle's state feedback). It is stable iff its
+spectral radius is below 1. Couplings (off-diagonal Omega, the plant's other modes) move the break
+point away from the per-channel one; ``tests/test_check.py`` compares both with the dt at which
+the simulated loop diverges (measured: the whole-loop break 0.1-3 % below the simulated one for
+the robust, robust optimal, NN, adaptive, PID, LQR and MacKunis laws, Euler and RK4; README).
 """
 
 from __future__ import annotations
