@@ -4,7 +4,8 @@
 ``risefly tune [SCENARIO]`` self-tunes the robust gains, freezes them and re-runs;
 ``risefly reproduce`` runs every study of the thesis and writes the side-by-side report;
 ``risefly linearize`` / ``risefly fly`` trim, linearise and fly a JSBSim aircraft;
-``risefly schema`` prints the scenario file's JSON Schema.
+``risefly schema`` prints the scenario file's JSON Schema;
+``risefly check [SCENARIO]`` reports CB, D and the sampled-data gain bound without running.
 Exit codes: 0 success, 2 bad input (one line on stderr), 1 failure at run time (e.g. divergence).
 
 Each subcommand is a module with ``add_parser(subparsers)`` and ``run(args) -> int``; adding one is
@@ -28,6 +29,7 @@ COMMANDS: tuple[str, ...] = (
     "risefly.cli.linearize",
     "risefly.cli.fly",
     "risefly.cli.schema",
+    "risefly.preflight.cli",
 )
 
 

@@ -30,10 +30,15 @@ def run(args: argparse.Namespace) -> int:
         for s in catalog.studies:
             print(f"{s.id:<30} chapter {s.chapter:<7} {s.kind:<15} {s.title}")
         return 0
-    outcome = reproduce(args.out, args.only, args.quick, progress=not args.no_progress)
+    from risefly.preflight import announce_study
+
+    warnings: list[str] = []  # each study's pre-flight warnings, printed on stderr as it starts
+    on_study = lambda study: warnings.extend(announce_study(study))  # noqa: E731
+    outcome = reproduce(args.out, args.only, args.quick, progress=not args.no_progress, on_study=on_study)
     c = outcome.summary["counts"]
     if args.json:
-        print(json.dumps({"report": str(outcome.path), "complete": outcome.complete, "counts": c}))
+        payload = {"report": str(outcome.path), "complete": outcome.complete, "counts": c, "warnings": warnings}
+        print(json.dumps(payload))
     else:
         slow = c["slowest_study"]
         lines = [

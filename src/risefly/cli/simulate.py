@@ -57,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from risefly.engine import simulate
     from risefly.errors import InputError
     from risefly.metrics import compute_metrics
+    from risefly.preflight import announce
     from risefly.scenario import load_scenario
     from risefly.sdu import sdu_decomposition
 
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
         out = writable(args.out)
     if args.record_every < 1:
         raise InputError(f"--record-every must be a positive integer, got {args.record_every}")
+    warnings = announce(sc)  # pre-flight warnings (risefly check) on stderr; never stops the run
     options = replace(sc.options, record=bool(args.out), record_every=args.record_every)
     rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, options)
     metrics = compute_metrics(rec, sc.Q, sc.R) if (rec.t.size or rec.stream) else None
@@ -81,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
         "limits": sc.options.limits is not None,
         "metrics": metrics.as_dict() if metrics else {},
         "timing": {"simulate_s": rec.simulate_s},
+        "warnings": warnings,
     }
     if rec.failure:
         payload["failure"] = rec.failure

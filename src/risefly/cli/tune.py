@@ -28,10 +28,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``risefly tune``: self-tune K and beta, freeze, re-run, write the tuned scenario."""
+    from risefly.preflight import announce
     from risefly.scenario import load_scenario
     from risefly.tuning import tune_gains, write_scenario
 
     sc = load_scenario(args.scenario, overrides(args))
+    warnings = announce(sc)
     K0 = parse_floats(args.from_K, "--from-K")
     beta0 = parse_floats(args.from_beta, "--from-beta")
     res = tune_gains(sc, K0, beta0, args.gamma_K, args.gamma_beta)
@@ -46,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         "final_K_growth_pct_per_s": res.final_growth_per_s,
         "rms_error_tuned": res.frozen.rms_error,
         "rms_error_scenario_gains": res.scenario_gains.rms_error,
+        "warnings": warnings,
     }
     if args.out:
         data = dict(sc.data)
