@@ -198,7 +198,7 @@ def test_reference_model_and_limits_match_flight_sample(exported, table72, tmp_p
     from scipy.linalg import expm
 
     from risefly.controllers.dispatch import kind_tag
-    from risefly.fdm.sample import flight_sample
+    from risefly.fdm.sample import anti_windup_fields, flight_sample
 
     res = exported["double"]
     sc, runs = table72["robust"]
@@ -242,16 +242,17 @@ def test_reference_model_and_limits_match_flight_sample(exported, table72, tmp_p
     ym_k, uc_k, ua_k = np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 4))
     C = np.ascontiguousarray(sc.plant.C)
     Am, Bm, dt = sc.reference.A_m, sc.reference.B_m, sc.options.dt
+    aw, saved = anti_windup_fields(ctrl), np.zeros(8)
     for k in range(n):
         prev = UM[k - 1] if k else UM[0]
         flight_sample(tag, params, state, k * dt, dt, Y[k], xm, UM[k], prev,
-                      Am, Bm, C, Ad, Bd, empty, empty, lim, True, u, ua, ym, e, scratch)  # fmt: skip
+                      Am, Bm, C, Ad, Bd, empty, empty, lim, aw, u, ua, ym, e, scratch, saved)  # fmt: skip
         ym_k[k], uc_k[k], ua_k[k] = ym, u, ua
     assert np.any(ua_k != uc_k)  # the limits were active
     assert relative_difference(YM, ym_k) <= 1e-12
     assert relative_difference(UC, uc_k) <= 1e-12
     assert relative_difference(UA, ua_k) <= 1e-12
-    np.testing.assert_allclose(ST, state, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(ST, state[:13], rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.skipif(arm_compiler() is None, reason="arm-none-eabi-gcc not installed")

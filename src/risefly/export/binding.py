@@ -295,7 +295,9 @@ class CController:
         if opt.integrator != "euler" or opt.substeps != 1 or opt.limits is not None or opt.disturbance is not None:
             raise InputError("the C closed loop runs Euler, 1 substep, no limits, no disturbance; use simulate_python")
         x = np.array(check_loop(plant, self, reference, x0), dtype=float)  # type: ignore[arg-type]
-        cp = plant.compiled()
+        from risefly.engine.plant_arrays import plant_arrays
+
+        cp = plant_arrays(plant)  # raises InputError for a Python extra_f
         n, m = plant.n, plant.m
         xm = np.array(reference.x_m0, dtype=float)
         um = np.ascontiguousarray(reference.sample_inputs(opt.input_times()), dtype=float)

@@ -143,7 +143,7 @@ def _costs(lay: Layout, precision: str) -> dict[str, str]:
     init = f"at most {sum(f.count for f in lay.params) + 1} comparisons, then reset"
     reset = "one store per state member"
     if lay.anti_windup:
-        limit = f"at most {(25 + 2 * kahan) * m} floating-point operations (+ {m} tanh calls in mode 1)"
+        limit = f"at most {9 * m} floating-point operations"
     else:
         limit = f"{3 * m} floating-point operations"
     return {"step": step, "init": init, "reset": reset, "limit": limit}
@@ -187,6 +187,9 @@ def generate(
             if fname in sizes:
                 f = sizes[fname]
                 comp_fields.append(CField(f"c_{fname}", np.zeros(f.count), f"compensation of {fname}", f.size))
+    if lay.anti_windup:  # int e and Pi (and their compensation) from before the sample, for _limit
+        for fname in ("int_e", "Pi") + (("c_int_e", "c_Pi") if precision == "float" else ()):
+            comp_fields.append(CField(f"saved_{fname}", np.zeros(lay.sizes["M"][0]), f"{fname} before this sample", "M"))
     compensation = [_Member(f, up, precision) for f in comp_fields]
     index = {f.name: i + 1 for i, f in enumerate(params_fields)}
     checks = []

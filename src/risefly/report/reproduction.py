@@ -13,14 +13,16 @@ import platform
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
 from risefly.errors import InputError, RiseflyError
+from risefly.report.figures import draw_figures
 from risefly.report.html import write_report
-from risefly.studies.catalog import load_catalog
+from risefly.studies.catalog import Study, load_catalog
 from risefly.studies.results import StudyResult
 from risefly.studies.runners import run_study
 
@@ -83,6 +85,7 @@ def reproduce(
     quick: bool = False,
     progress: bool = True,
     stream: TextIO | None = None,
+    on_study: Callable[[Study], object] | None = None,
 ) -> ReproduceOutcome:
     """Run the thesis' studies (all, or those picked by ``only``) and write the report.
 
@@ -98,6 +101,9 @@ def reproduce(
         Show a progress bar per study on ``stream``.
     stream : text stream, optional
         Where progress goes (default stderr).
+    on_study : callable, optional
+        Called with each study just before it runs (``risefly reproduce`` prints its pre-flight
+        warnings there).
 
     Returns
     -------
@@ -116,10 +122,14 @@ def reproduce(
     interrupted = False
     try:
         for study in studies:
+            if on_study is not None:
+                on_study(study)
             t0 = time.perf_counter()
             with _progress(study.simulations(quick), study.id, progress, stream) as bar:
                 try:
-                    result = run_study(study, catalog, build, bar.update, quick)
+                    result, data = run_study(study, catalog, bar.update, quick)
+                    result.figures = draw_figures(study.figures, data, build, quick)
+                    del data  # the records are drawn: keep only the tables
                 except (RiseflyError, ValueError, ArithmeticError) as exc:  # the rest of the report still runs
                     result = StudyResult(study.id, study.chapter, study.title, error=f"{type(exc).__name__}: {exc}")
             result.seconds = time.perf_counter() - t0
