@@ -189,7 +189,8 @@ def generate(
                 comp_fields.append(CField(f"c_{fname}", np.zeros(f.count), f"compensation of {fname}", f.size))
     if lay.anti_windup:  # int e and Pi (and their compensation) from before the sample, for _limit
         for fname in ("int_e", "Pi") + (("c_int_e", "c_Pi") if precision == "float" else ()):
-            comp_fields.append(CField(f"saved_{fname}", np.zeros(lay.sizes["M"][0]), f"{fname} before this sample", "M"))
+            m_ = lay.sizes["M"][0]
+            comp_fields.append(CField(f"saved_{fname}", np.zeros(m_), f"{fname} before this sample", "M"))
     compensation = [_Member(f, up, precision) for f in comp_fields]
     index = {f.name: i + 1 for i, f in enumerate(params_fields)}
     checks = []
