@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from risefly.engine import simulate
     from risefly.errors import InputError
     from risefly.metrics import compute_metrics
-    from risefly.preflight import announce
+    from risefly.preflight import announce, divergence_hint
     from risefly.scenario import load_scenario
     from risefly.sdu import sdu_decomposition
 
@@ -69,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
     warnings = announce(sc)  # pre-flight warnings (risefly check) on stderr; never stops the run
     options = replace(sc.options, record=bool(args.out), record_every=args.record_every)
     rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, options)
+    if not rec.ok:  # name the sampled-data bound when a channel was past it (risefly check)
+        rec.failure += divergence_hint(sc.plant, sc.controller, options)
     metrics = compute_metrics(rec, sc.Q, sc.R) if (rec.t.size or rec.stream) else None
     payload: dict[str, Any] = {
         "scenario": sc.name,

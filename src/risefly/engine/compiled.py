@@ -259,8 +259,4 @@ def simulate(
         acc, ring_t, ring_e, _ = stream
         rec.stream = {"count": count, "dt": opt.dt, **STREAM.unpack(acc, {"m": m})._asdict(),
                       "ring_t": ring_t, "ring_abs_e": ring_e}  # fmt: skip
-    if status != 0:  # name the sampled-data bound when a channel was past it (risefly check)
-        from risefly.preflight import divergence_hint
-
-        rec.failure += divergence_hint(plant, controller, opt)
     return rec
