@@ -65,7 +65,7 @@ def plant_fields_from_mapping(data: Mapping[str, Any], name: str = "plant") -> d
     state_names = check_names(states, f"plant {name}: state", n)
     terms = []
     for i, raw in enumerate(data.pop("nonlinear", [])):
-        where = f"plant {name}: nonlinear[{i}]"
+        where = f"plant {name}: nonlinear term {i + 1}"
         if not isinstance(raw, Mapping) or not {"state", "of", "function", "coefficient"} <= set(raw):
             raise InputError(f"{where} needs state, of, function and coefficient")
         terms.append(
