@@ -412,7 +412,7 @@ class CFlightSample:
     """
 
     def __init__(self, controller: Controller, reference: Any, C: np.ndarray, dt: float, precision: str = "double"):
-        from risefly.export.exporter import refmodel_sources
+        from risefly.export.refmodel import refmodel_sources
 
         cc = compiler()
         if cc is None:

@@ -15,17 +15,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import jinja2
 import numpy as np
-from scipy.linalg import expm
 
 from risefly.errors import InputError
-from risefly.export.generator import PRECISIONS, ExportedController, _literal, generate
+from risefly.export.generator import PRECISIONS, ExportedController, generate
 from risefly.export.layout import LAYOUTS
-from risefly.reference import ReferenceModel
+from risefly.export.refmodel import refmodel_sources
 from risefly.scenario import Scenario, load_scenario
 
-__all__ = ["ExportResult", "export_scenario", "generate_refmodel", "refmodel_sources"]
+__all__ = ["ExportResult", "export_scenario", "generate_refmodel"]
 
 
 @dataclass
@@ -39,59 +37,9 @@ class ExportResult:
     verified: dict[str, float | None] = field(default_factory=dict)
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    n, q = B.shape
-    Mx = np.zeros((n + q, n + q))
-    Mx[:n, :n], Mx[:n, n:] = A, B
-    E = expm(Mx * dt)
-    return E[:n, :n], E[:n, n:]
-
-
 def generate_refmodel(sc: Scenario, precision: str = "double") -> tuple[str, str]:
     """Header and source of the scenario's reference model (3.1) with its exact ZOH step."""
     return refmodel_sources(sc.reference, sc.plant.C, sc.options.dt, sc.name, precision)
-
-
-def refmodel_sources(
-    ref: ReferenceModel, C: np.ndarray, dt: float, name: str = "scenario", precision: str = "double"
-) -> tuple[str, str]:
-    """Header and source of the reference model ``ref`` (3.1) with output matrix C, ZOH at ``dt``."""
-    Ad, Bd = _zoh(ref.A_m, ref.B_m, dt)
-    n, nu, m = ref.A_m.shape[0], ref.B_m.shape[1], C.shape[0]
-
-    def init(a: np.ndarray) -> str:
-        vals = [_literal(float(v), precision) for v in np.ravel(a)]
-        return "{" + ", \\\n        ".join(", ".join(vals[i : i + 6]) for i in range(0, len(vals), 6)) + "}"
-
-    fields = [
-        ("C", init(C)),
-        ("Am", init(ref.A_m)),
-        ("Bm", init(ref.B_m)),
-        ("Ad", init(Ad)),
-        ("Bd", init(Bd)),
-        ("x_m0", init(ref.x_m0)),
-        ("dt", _literal(dt, precision)),
-    ]
-    rs = 8 if precision == "double" else 4
-    ctx = {
-        "scenario": name,
-        "precision": precision,
-        "dt_text": f"{dt:g}",
-        "m": m,
-        "n": n,
-        "nu": nu,
-        "fields": fields,
-        "state_bytes": rs * (1 + 2 * n + nu),
-        "params_bytes": rs * (m * n + 2 * n * n + 2 * n * nu + n + 1),
-        "cost": 2 * m * n + n * (6 * n + 8 * nu + 2),  # y_m; x_m'; x_m''; the ZOH step
-    }
-    env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(Path(__file__).with_name("templates"))),
-        autoescape=False,
-        keep_trailing_newline=True,
-        undefined=jinja2.StrictUndefined,
-    )
-    return env.get_template("refmodel.h.j2").render(ctx), env.get_template("refmodel.c.j2").render(ctx)
 
 
 def _controllers(source: str | Scenario, names: list[str] | None) -> list[Scenario]:
