@@ -353,3 +353,24 @@ def test_unwritable_compile_cache_is_one_line_error(tmp_path, monkeypatch):
     sc = load_scenario("osprey")
     with pytest.raises(InputError, match="cannot write the C cache .*RISEFLY_C_CACHE"):
         CController(sc.controller, sc.options.dt)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_c_structs_follow_the_declared_layouts(table72, name):
+    """Each C field is the declared layout's field of the same name, with the kernel's values.
+
+    The state struct's mirrored members are the state layout, field by field; the parameter
+    struct holds every parameter field except the counts that became #define sizes (npairs, nb).
+    """
+    ctl = table72[name][0].controller
+    lay = generate(ctl, 1e-3).layout
+    dims = ctl.dims()
+    assert [(f.name, f.count) for f in lay.state] == list(ctl.state_layout.sizes(dims).items())
+    declared = ctl.param_layout.unpack(ctl.params(), dims)._asdict()
+    ours = {f.name: f for f in lay.params}
+    assert set(declared) - set(ours) <= {"npairs", "nb"}
+    for fname, f in ours.items():
+        np.testing.assert_array_equal(np.ravel(declared[fname]), f.values.astype(float), err_msg=fname)
+    for size_name, define in (("npairs", "NPAIRS"), ("nb", "NB")):
+        if size_name in declared:
+            assert declared[size_name] == lay.sizes[define][0]

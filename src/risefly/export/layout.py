@@ -3,7 +3,9 @@
 One function per controller (:data:`LAYOUTS`) turns the controller's public attributes into named
 C fields; nothing else in the exporter knows a controller's numbers. The state fields follow the
 order of the controller's float64 state vector (:meth:`risefly.controllers.Controller.initial_state`)
-element for element, so a C state struct read back as an array *is* that vector.
+element for element, so a C state struct read back as an array *is* that vector. The names are those of the
+controllers' declared ``param_layout``/``state_layout`` (the counts ``npairs``, ``nb`` become
+``#define`` sizes); ``tests/test_export.py`` checks names, sizes and values against them.
 """
 
 from __future__ import annotations
@@ -233,7 +235,7 @@ def _mackunis(c: MacKunis2009Controller) -> Layout:
         _vec("ks1", c.k_s + 1.0, "k_s + 1 of (3.35)", "M"),
         _vec("beta", c.beta, "beta of (3.35)", "M"),
         _vec("Omega_inv", np.linalg.inv(c.Omega_hat), "Omega_hat^-1 = (C B_hat)^-1, row-major", "M * M"),
-        _vec("D_ff", -np.ones(m), "-1: the feedforward enters with a + sign", "M"),
+        _vec("minus_ones", -np.ones(m), "-1: the feedforward enters with a + sign", "M"),
         _vec("rows", np.arange(m), "row of Y_A holding each block", "NB", True),
         _vec("Gamma", np.full(p, c.Gamma_A), "adaptation gain Gamma_A, per parameter", "P"),
         _vec("bound", np.full(p, c.bound), "projection box of theta_hat_A", "P"),
