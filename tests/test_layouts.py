@@ -39,19 +39,15 @@ def test_layout_sizes_and_round_trip(name, plant):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_compiled_views_agree_with_python_unpack(name):
+def test_compiled_offsets_agree_with_python_slices(name):
     ctrl = _controller(name)
     dims = ctrl.dims()
-    for layout, vec in (
-        (ctrl.param_layout, ctrl.params()),
-        (ctrl.state_layout, np.arange(ctrl.initial_state().size) + 0.5),
-    ):
-        views = layout.views_function()
-        compiled = views(vec, *[dims[d] for d in layout.dims])
-        python = layout.unpack(vec, dims)
-        assert compiled._fields == python._fields
-        for a, b in zip(compiled, python, strict=True):
-            assert np.array_equal(np.asarray(a), np.asarray(b))
+    for layout, vec in ((ctrl.param_layout, ctrl.params()), (ctrl.state_layout, ctrl.initial_state())):
+        at = layout.index_function()(vec, *[dims[d] for d in layout.dims])
+        slices = layout.slices(dims)
+        assert at._fields == tuple(f.name for f in layout.fields)
+        for f in layout.fields:
+            assert getattr(at, f.name) == (dims[f.name] if f.dim else slices[f.name].start), f.name
 
 
 def test_kernel_writes_the_named_fields():

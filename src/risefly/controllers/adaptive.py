@@ -67,8 +67,8 @@ PARAMS = ROBUST_PARAMS.extend(
     *learning_param_fields(Q),
 )
 STATE = ROBUST_STATE.extend("adaptive_state", *learning_state_fields(Q), Field("sigma", Q, "Sigma of (5.19), scratch"))
-adaptive_param_views = PARAMS.views_function()
-adaptive_state_views = STATE.views_function()
+adaptive_params_at = PARAMS.index_function()
+adaptive_state_at = STATE.index_function()
 
 
 def regressor_paths(m: int) -> list[tuple[int, ...]]:
@@ -123,20 +123,20 @@ def true_parameters(plant: Plant, pairs: list[tuple[int, int]] | None = None) ->
 def adaptive_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
     m = e.shape[0]
     n = ref.shape[0] // 3
-    P = adaptive_param_views(params, m, n)
-    S = adaptive_state_views(state, m, P.nb, P.npairs)
-    first = S.started[0] == 0.0
+    P = adaptive_params_at(params, m, n)
+    S = adaptive_state_at(state, m, P.nb, P.npairs)
+    first = state[S.started] == 0.0
     robust_step(params, state, t, dt, e, y, ym, ref, x, u)
+    q = m + P.npairs
     for j in range(m):
         acc = 0.0
         for k in range(n):
-            acc += P.C[j * n + k] * ref[2 * n + k]
-        S.sigma[j] = -acc
+            acc += params[P.C + j * n + k] * ref[2 * n + k]
+        state[S.sigma + j] = -acc
     for t_ in range(P.npairs):
-        S.sigma[m + t_] = ref[n + int(P.pair_k[t_])]
-    learning_feedforward(
-        P.rows, P.Gamma, P.bound, S.G, S.Xi, S.f_prev, S.e_prev, first, dt, e, P.D, P.Lambda, S.sigma, u
-    )
+        state[S.sigma + m + t_] = ref[n + int(params[P.pair_k + t_])]
+    learning_feedforward(params, P, state, S, first, dt, e, params[P.D : P.D + m], params[P.Lambda : P.Lambda + m],
+                         state[S.sigma : S.sigma + q], u)  # fmt: skip
 
 
 class RobustAdaptiveController(RobustController):

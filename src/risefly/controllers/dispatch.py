@@ -6,10 +6,11 @@ Every controller gets its own machine code, a plain robust loop carries none of 
 controller's code or register pressure, and each specialisation compiles only the kernel it runs.
 A leaf: it imports no controller (they register themselves when defined).
 
-The overload is not inlined at numba's IR level (``inline="always"`` on it): with the kernels'
-NamedTuple-of-views fields, numba 0.68's overload inliner dropped the kernels' writes through
-those views (measured: e(0) and the integrals stayed 0). The kernel is still inlined into the
-overload's body, and LLVM inlines that small wrapper into the loop.
+The overload is inlined at numba's IR level, so each kernel becomes part of the loop's body.
+Kernels address their fields by named offsets (:meth:`risefly.controllers.layout.Layout.index_function`),
+not by a NamedTuple of views: measured, the views' reference counting cost nn_robust about 40 %
+and robust 10 % per run when the overload was a separate function, and numba 0.68's overload
+inliner drops a write ``S.field[i] = v`` through a NamedTuple attribute (reproduced in 20 lines).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def controller_step(tag, params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D1
     raise NotImplementedError("controller_step runs inside compiled code; use Controller.step from Python")
 
 
-@overload(controller_step, fastmath=FAST)
+@overload(controller_step, inline="always", fastmath=FAST)
 def _controller_step(tag, params, state, t, dt, e, y, ym, ref, x, u):
     kind = tag.count if isinstance(tag, types.BaseTuple) else 0
     kernel = KERNELS[kind]

@@ -8,18 +8,18 @@ and sizes each by an integer expression in the layout's dimensions (``"m"``, ``"
 
 - :meth:`Layout.pack` builds the vector from named values (``Controller.params``);
 - :meth:`Layout.unpack` gives named views (Python accessors, the flight anti-windup, tests);
-- :meth:`Layout.views_function` generates a compiled, always-inlined helper that returns a
-  NamedTuple of views into the vector, so a kernel reads ``P.K[i]`` instead of
-  ``params[2 + m + i]``. Views indexed by loop counters keep the loops vectorisable, and the views
-  point into the engine's one work buffer (no copies, so its 4K-aliasing fix holds);
+- :meth:`Layout.index_function` generates a compiled, always-inlined helper that returns a
+  NamedTuple of where each field starts, so a kernel reads ``params[P.K + i]`` instead of
+  ``params[2 + m + i]``; the vectors stay in the engine's one work buffer (its 4K-aliasing fix
+  holds), and a pass that must vectorise takes a view of its field (``learning_feedforward``);
 - the C generator and the batched engine read the same names and size expressions.
 
 A *dimension field* (``dim=True``) is a scalar that stores a size read by later fields (the
 number of regressor pairs, of learning blocks): the kernel reads it from the vector, so one
 compiled kernel serves every plant. Other dimensions (``m``, ``n``) are arguments of the views
-helper. A dimension field comes back as an int; other scalar fields of a parameter layout as
-values; in a state layout every other field is a view (the kernel writes it), a scalar one of
-length 1.
+helper. In :meth:`Layout.unpack` a dimension field comes back as an int, other scalar fields of
+a parameter layout as values, and in a state layout every other field is a view (a scalar one of
+length 1).
 """
 
 from __future__ import annotations
@@ -102,7 +102,8 @@ class Layout:
         self.dims = tuple(external)
         self.tuple_type = collections.namedtuple(name, [f.name for f in self.fields])
         self._code = {f.name: compile(f.size, "<size>", "eval") for f in self.fields}  # vetted by Field.names
-        self._views: Any = None
+        self._index: Any = None
+        self.index_type = collections.namedtuple(name + "_index", [f.name for f in self.fields])
 
     def extend(self, name: str, *fields: Field) -> Layout:
         """A new layout: this one's fields followed by ``fields`` (a subclass's vector)."""
@@ -187,48 +188,30 @@ class Layout:
         return self.tuple_type(*items)
 
     # -- compiled side --------------------------------------------------------------------------
-    def views_function(self) -> Any:
-        """An always-inlined compiled ``views(vector, *dims)`` returning the NamedTuple of views.
+    def index_function(self) -> Any:
+        """An always-inlined compiled ``at(vector, *dims)``: a NamedTuple of where each field starts.
 
-        Generated from the field list (the offsets are the size expressions summed), so the
-        kernels and the Python side can never disagree about where a field lies.
+        A dimension field gives its *value* (read from the vector), every other field its offset,
+        so a kernel reads ``params[P.K + i]`` and loops ``range(P.npairs)``. Offsets, not views:
+        a NamedTuple of views cost robust 10 % and nn_robust 40 % per run (reference counting of
+        each view per sample, measured), and numba 0.68 drops writes through such views when the
+        kernel is inlined via the dispatch overload; plain integers have neither problem.
         """
-        if self._views is not None:
-            return self._views
+        if self._index is not None:
+            return self._index
         from numba import njit
 
-        lines = [f"def {self.name}_views(vec{''.join(', ' + d for d in self.dims)}):", "    o = 0"]
+        lines = [f"def {self.name}_at(vec{''.join(', ' + d for d in self.dims)}):", "    o = 0"]
         for f in self.fields:
             if f.dim:
-                lines.append(f"    {f.name} = int(vec[o])")
-                lines.append(f"    f_{f.name} = {f.name}")
-                lines.append("    o += 1")
-            elif f.size == "1" and not self.mutable:
-                lines.append(f"    f_{f.name} = vec[o]")
-                lines.append("    o += 1")
+                lines += [f"    {f.name} = int(vec[o])", f"    f_{f.name} = {f.name}", "    o += 1"]
             else:
-                lines.append(f"    s_{f.name} = {f.size}")
-                lines.append(f"    f_{f.name} = vec[o : o + s_{f.name}]")
-                lines.append(f"    o += s_{f.name}")
-        lines.append(f"    return {self.name}_tuple({', '.join('f_' + f.name for f in self.fields)})")
-        namespace: dict[str, Any] = {f"{self.name}_tuple": self.tuple_type}
-        exec(compile("\n".join(lines), f"<layout {self.name}>", "exec"), namespace)  # generated from the fields
-        self._views = njit(nogil=True, inline="always")(namespace[f"{self.name}_views"])
-        return self._views
-
-    def offsets_function(self) -> Any:
-        """An always-inlined compiled ``offsets(*dims)`` returning the tuple of field offsets."""
-        from numba import njit
-
-        if any(f.dim for f in self.fields):
-            raise ValueError(f"layout {self.name}: offsets need every size known from the arguments")
-        lines = [f"def {self.name}_offsets({', '.join(self.dims)}):", "    o = 0"]
-        for f in self.fields:
-            lines += [f"    o_{f.name} = o", f"    o += {f.size}"]
-        lines.append(f"    return ({''.join('o_' + f.name + ', ' for f in self.fields)})")
-        namespace: dict[str, Any] = {}
-        exec(compile("\n".join(lines), f"<layout {self.name} offsets>", "exec"), namespace)  # from the fields
-        return njit(nogil=True, inline="always")(namespace[f"{self.name}_offsets"])
+                lines += [f"    f_{f.name} = o", f"    o += {f.size}"]
+        lines.append(f"    return {self.name}_index({', '.join('f_' + f.name for f in self.fields)})")
+        namespace: dict[str, Any] = {f"{self.name}_index": self.index_type}
+        exec(compile("\n".join(lines), f"<layout {self.name} index>", "exec"), namespace)  # from the fields
+        self._index = njit(nogil=True, inline="always")(namespace[f"{self.name}_at"])
+        return self._index
 
     def describe(self) -> str:
         """One line per field: name, size, meaning (documentation, ``risefly export``)."""

@@ -100,17 +100,25 @@ def projected_estimate(P: Any, S: Any) -> np.ndarray:
 
 
 @kernel
-def learning_feedforward(rows, gam, bnd, G, Xi, fp, ep, first, dt, e, D, Lam, f, u):
+def learning_feedforward(params, P, state, S, first, dt, e, D, Lam, f, u):
     """Update psi_hat from (e, f) and add -D Xi_k to u (see module docstring).
 
-    ``rows, gam, bnd`` are the parameter fields, ``G, Xi, fp, ep`` the state fields (views,
-    indexed by loop counters: with a runtime offset numba must handle negative indices, which
-    keeps LLVM from vectorising the pass, measured 2x slower).
+    ``P``, ``S`` are the named offsets of the controller's parameter and state fields (the
+    learning fields among them); the pass works on views of those fields indexed by loop
+    counters: with a runtime offset numba must handle negative indices, which keeps LLVM from
+    vectorising the pass (measured 2x slower).
     """
     m = e.shape[0]
-    nb = rows.shape[0]
+    nb = P.nb
     q = f.shape[0]
     p = nb * q
+    rows = params[P.rows : P.rows + nb]
+    gam = params[P.Gamma : P.Gamma + p]
+    bnd = params[P.bound : P.bound + p]
+    G = state[S.G : S.G + p]
+    Xi = state[S.Xi : S.Xi + m]
+    fp = state[S.f_prev : S.f_prev + q]
+    ep = state[S.e_prev : S.e_prev + m]
     if first:
         for j in range(p):
             G[j] = 0.0

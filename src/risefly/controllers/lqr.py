@@ -45,27 +45,27 @@ PARAMS = Layout(
 STATE = Layout(
     "lqr_state", [Field("started", doc="0 before the first sample"), Field("xi", "m", "int e")], mutable=True
 )
-lqr_param_views = PARAMS.views_function()
-lqr_state_views = STATE.views_function()
+lqr_params_at = PARAMS.index_function()
+lqr_state_at = STATE.index_function()
 
 
 @kernel
 def lqr_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
     m = e.shape[0]
-    P = lqr_param_views(params, m)
-    S = lqr_state_views(state, m)
+    P = lqr_params_at(params, m)
+    S = lqr_state_at(state, m)
     n = P.n
-    S.started[0] = 1.0
+    state[S.started] = 1.0
     for i in range(m):
         acc = 0.0
         for j in range(n):
-            acc -= P.Kx[i * n + j] * (x[j] - ref[j])
-            acc += P.F1[i * n + j] * ref[n + j] - P.F2[i * n + j] * ref[j]
+            acc -= params[P.Kx + i * n + j] * (x[j] - ref[j])
+            acc += params[P.F1 + i * n + j] * ref[n + j] - params[P.F2 + i * n + j] * ref[j]
         for j in range(m):
-            acc -= P.Kxi[i * m + j] * S.xi[j]
+            acc -= params[P.Kxi + i * m + j] * state[S.xi + j]
         u[i] = acc
     for i in range(m):
-        S.xi[i] += dt * e[i]
+        state[S.xi + i] += dt * e[i]
 
 
 class LQRController(Controller):

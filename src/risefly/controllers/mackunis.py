@@ -65,46 +65,51 @@ STATE = Layout(
     ],
     mutable=True,
 )
-mackunis_param_views = PARAMS.views_function()
-mackunis_state_views = STATE.views_function()
+mackunis_params_at = PARAMS.index_function()
+mackunis_state_at = STATE.index_function()
 
 
 @kernel
 def mackunis_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
     m = e.shape[0]
     n = ref.shape[0] // 3
-    P = mackunis_param_views(params, m, n)
-    S = mackunis_state_views(state, m, P.nb, n)
-    first = S.started[0] == 0.0
+    q = 2 * n
+    P = mackunis_params_at(params, m, n)
+    S = mackunis_state_at(state, m, P.nb, n)
+    first = state[S.started] == 0.0
     for i in range(m):
-        S.eM[i] = -e[i]
+        state[S.eM + i] = -e[i]
         if first:
-            S.e0[i] = -e[i]
-            S.Iu[i] = 0.0
-            S.Iy[i] = 0.0
-            S.Is[i] = 0.0
-    S.started[0] = 1.0
+            state[S.e0 + i] = -e[i]
+            state[S.Iu + i] = 0.0
+            state[S.Iy + i] = 0.0
+            state[S.Is + i] = 0.0
+    state[S.started] = 1.0
     for k in range(n):
-        S.f[k] = ref[k]
-        S.f[n + k] = ref[n + k]
+        state[S.f + k] = ref[k]
+        state[S.f + n + k] = ref[n + k]
     # ff = int_0^t Y_A theta_hat_A (learning_feedforward subtracts D Xi; D = -1 here)
     for i in range(m):
-        S.ff[i] = 0.0
+        state[S.ff + i] = 0.0
+    eM = state[S.eM : S.eM + m]
+    minus_ones = params[P.minus_ones : P.minus_ones + m]
+    alpha = params[P.alpha : P.alpha + m]
     learning_feedforward(
-        P.rows, P.Gamma, P.bound, S.G, S.Xi, S.f_prev, S.e_prev, first, dt, S.eM, P.minus_ones, P.alpha, S.f, S.ff
+        params, P, state, S, first, dt, eM, minus_ones, alpha, state[S.f : S.f + q], state[S.ff : S.ff + m]
     )
     for i in range(m):
         acc = 0.0
         for j in range(m):
-            bracket = P.ks1[j] * (S.eM[j] - S.e0[j]) + S.Iy[j] + S.Is[j] + S.ff[j]
-            acc += P.Omega_inv[i * m + j] * bracket
-        u[i] = -P.alpha[i] * S.Iu[i] + acc
+            bracket = params[P.ks1 + j] * (state[S.eM + j] - state[S.e0 + j]) + state[S.Iy + j] + state[S.Is + j] \
+                + state[S.ff + j]  # fmt: skip
+            acc += params[P.Omega_inv + i * m + j] * bracket
+        u[i] = -params[P.alpha + i] * state[S.Iu + i] + acc
     for i in range(m):
-        ei = S.eM[i]
+        ei = state[S.eM + i]
         s = 1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)
-        S.Iu[i] += dt * u[i]
-        S.Iy[i] += dt * P.alpha[i] * P.ks1[i] * ei
-        S.Is[i] += dt * P.beta[i] * s
+        state[S.Iu + i] += dt * u[i]
+        state[S.Iy + i] += dt * params[P.alpha + i] * params[P.ks1 + i] * ei
+        state[S.Is + i] += dt * params[P.beta + i] * s
 
 
 class MacKunis2009Controller(Controller):

@@ -35,22 +35,24 @@ PARAMS = ROBUST_PARAMS.extend("neural_params", *learning_param_fields(Q))
 STATE = ROBUST_STATE.extend(
     "neural_state", *learning_state_fields(Q), Field("sigma", Q, "sigma(x_d) of (6.11), scratch")
 )
-neural_param_views = PARAMS.views_function()
-neural_state_views = STATE.views_function()
+neural_params_at = PARAMS.index_function()
+neural_state_at = STATE.index_function()
 
 
 @kernel
 def neural_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
     m = e.shape[0]
     n = ref.shape[0] // 3
-    P = neural_param_views(params, m, n)
-    S = neural_state_views(state, m, P.nb, n)
-    first = S.started[0] == 0.0
+    q = 3 * n
+    P = neural_params_at(params, m, n)
+    S = neural_state_at(state, m, P.nb, n)
+    first = state[S.started] == 0.0
     robust_step(params, state, t, dt, e, y, ym, ref, x, u)
-    f = S.sigma  # one view, indexed by the counter: this loop vectorises (tanh_fast)
-    for k in range(3 * n):
+    f = state[S.sigma : S.sigma + q]  # one view, indexed by the counter: this loop vectorises (tanh_fast)
+    for k in range(q):
         f[k] = tanh_fast(ref[k])
-    learning_feedforward(P.rows, P.Gamma, P.bound, S.G, S.Xi, S.f_prev, S.e_prev, first, dt, e, P.D, P.Lambda, f, u)
+    learning_feedforward(params, P, state, S, first, dt, e, params[P.D : P.D + m], params[P.Lambda : P.Lambda + m],
+                         f, u)  # fmt: skip
 
 
 class NeuralRobustController(RobustController):

@@ -22,19 +22,19 @@ from risefly.jit import kernel
 from risefly.validation import spd_matrix
 
 PARAMS = ROBUST_PARAMS.extend("optimal_params", Field("Rinv", "m*m", "R^-1 of (4.19), row-major (= Q, (4.17))"))
-optimal_param_views = PARAMS.views_function()
+optimal_params_at = PARAMS.index_function()
 
 
 @kernel
 def optimal_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
     m = e.shape[0]
     robust_step(params, state, t, dt, e, y, ym, ref, x, u)
-    P = optimal_param_views(params, m)
+    P = optimal_params_at(params, m)
     for i in range(m):
         acc = 0.0
         for j in range(m):
-            acc += P.Rinv[i * m + j] * e[j]
-        u[i] -= P.D[i] * acc
+            acc += params[P.Rinv + i * m + j] * e[j]
+        u[i] -= params[P.D + i] * acc
 
 
 class RobustOptimalController(RobustController):

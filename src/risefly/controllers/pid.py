@@ -50,37 +50,38 @@ STATE = Layout(
     ],
     mutable=True,
 )
-pid_param_views = PARAMS.views_function()
-pid_state_views = STATE.views_function()
+pid_params_at = PARAMS.index_function()
+pid_state_at = STATE.index_function()
 
 
 @kernel
 def pid_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
     m = e.shape[0]
-    P = pid_param_views(params, m)
-    S = pid_state_views(state, m)
-    if S.started[0] == 0.0:
+    P = pid_params_at(params, m)
+    S = pid_state_at(state, m)
+    if state[S.started] == 0.0:
         for i in range(m):
-            S.I[i] = 0.0
-            S.y_prev[i] = y[i]
-            S.v[i] = 0.0
-        S.started[0] = 1.0
-    a = dt / (P.tau_d + dt)
+            state[S.I + i] = 0.0
+            state[S.y_prev + i] = y[i]
+            state[S.v + i] = 0.0
+        state[S.started] = 1.0
+    a = dt / (params[P.tau_d] + dt)
     for i in range(m):
-        umax = P.u_max[i]
+        umax = params[P.u_max + i]
         err = -e[i]
-        raw = -(y[i] - S.y_prev[i]) / dt
-        v = S.v[i] + a * (raw - S.v[i])
-        integ = S.I[i]
-        core = P.Kp[i] * err + integ + P.Kd[i] * v + P.Kff[i] * ym[i]
+        raw = -(y[i] - state[S.y_prev + i]) / dt
+        v = state[S.v + i] + a * (raw - state[S.v + i])
+        integ = state[S.I + i]
+        core = params[P.Kp + i] * err + integ + params[P.Kd + i] * v + params[P.Kff + i] * ym[i]
         out = min(max(core, -umax), umax)
-        u[i] = P.D[i] * out
+        u[i] = params[P.D + i] * out
         saturated_same_way = (core >= umax and err > 0.0) or (core <= -umax and err < 0.0)
         if not saturated_same_way:
-            integ = min(max(integ + dt * P.Ki[i] * err, -P.i_max[i]), P.i_max[i])
-        S.I[i] = integ
-        S.y_prev[i] = y[i]
-        S.v[i] = v
+            imax = params[P.i_max + i]
+            integ = min(max(integ + dt * params[P.Ki + i] * err, -imax), imax)
+        state[S.I + i] = integ
+        state[S.y_prev + i] = y[i]
+        state[S.v + i] = v
 
 
 class PIDController(Controller):

@@ -48,8 +48,8 @@ STATE = Layout(
     ],
     mutable=True,
 )
-robust_param_views = PARAMS.views_function()
-robust_state_views = STATE.views_function()
+robust_params_at = PARAMS.index_function()
+robust_state_at = STATE.index_function()
 
 
 @kernel
@@ -61,22 +61,24 @@ def sign_of(mode, kt, v):
 @kernel
 def robust_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
     m = e.shape[0]
-    P = robust_param_views(params, m)
-    S = robust_state_views(state, m)
-    if S.started[0] == 0.0:
+    P = robust_params_at(params, m)
+    S = robust_state_at(state, m)
+    if state[S.started] == 0.0:
         for i in range(m):
-            S.e0[i] = e[i]
-            S.int_e[i] = 0.0
-            S.Pi[i] = 0.0
-        S.started[0] = 1.0
+            state[S.e0 + i] = e[i]
+            state[S.int_e + i] = 0.0
+            state[S.Pi + i] = 0.0
+        state[S.started] = 1.0
+    mode = params[P.mode]
+    kt = params[P.tanh_gain]
     for i in range(m):
-        d = P.D[i]
+        d = params[P.D + i]
         ei = e[i]
-        integ = S.int_e[i]
-        pi = S.Pi[i]
-        u[i] = -d * P.K[i] * (ei - S.e0[i] + P.Lambda[i] * integ) - d * pi
-        S.int_e[i] = integ + dt * ei
-        S.Pi[i] = pi + dt * P.beta[i] * sign_of(P.mode, P.tanh_gain, ei)
+        integ = state[S.int_e + i]
+        pi = state[S.Pi + i]
+        u[i] = -d * params[P.K + i] * (ei - state[S.e0 + i] + params[P.Lambda + i] * integ) - d * pi
+        state[S.int_e + i] = integ + dt * ei
+        state[S.Pi + i] = pi + dt * params[P.beta + i] * sign_of(mode, kt, ei)
 
 
 class RobustController(Controller):

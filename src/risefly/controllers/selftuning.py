@@ -62,41 +62,42 @@ STATE = ROBUST_STATE.extend(
     Field("e_prev", "m", "e of the previous sample"),
     Field("r_f", "m", "low-pass filtered r = e' + Lambda e"),
 )
-selftuning_param_views = PARAMS.views_function()
-selftuning_state_views = STATE.views_function()
+selftuning_params_at = PARAMS.index_function()
+selftuning_state_at = STATE.index_function()
 
 
 @kernel
 def selftuning_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (documented in module)
     m = e.shape[0]
-    P = selftuning_param_views(params, m)
-    S = selftuning_state_views(state, m)
-    a = dt / (P.tau_r + dt)
-    if S.started[0] == 0.0:
+    P = selftuning_params_at(params, m)
+    S = selftuning_state_at(state, m)
+    a = dt / (params[P.tau_r] + dt)
+    if state[S.started] == 0.0:
         for i in range(m):
-            S.e0[i] = e[i]
-            S.int_e[i] = 0.0
-            S.Pi[i] = 0.0
-            S.K_t[i] = P.K[i]
-            S.beta_t[i] = P.beta[i]
-            S.e_prev[i] = e[i]
-            S.r_f[i] = 0.0
-        S.started[0] = 1.0
+            state[S.e0 + i] = e[i]
+            state[S.int_e + i] = 0.0
+            state[S.Pi + i] = 0.0
+            state[S.K_t + i] = params[P.K + i]
+            state[S.beta_t + i] = params[P.beta + i]
+            state[S.e_prev + i] = e[i]
+            state[S.r_f + i] = 0.0
+        state[S.started] = 1.0
+    mode, kt = params[P.mode], params[P.tanh_gain]
     for i in range(m):
-        d = P.D[i]
-        lam = P.Lambda[i]
-        k = S.K_t[i]
-        beta = S.beta_t[i]
+        d = params[P.D + i]
+        lam = params[P.Lambda + i]
+        k = state[S.K_t + i]
+        beta = state[S.beta_t + i]
         ei = e[i]
-        u[i] = -d * k * (ei - S.e0[i] + lam * S.int_e[i]) - d * S.Pi[i]
-        S.int_e[i] += dt * ei
-        S.Pi[i] += dt * beta * sign_of(P.mode, P.tanh_gain, ei)
-        r_raw = (ei - S.e_prev[i]) / dt + lam * ei  # r = e' + Lambda e, backward difference
-        r = S.r_f[i] + a * (r_raw - S.r_f[i])  # low-pass: removes the Sgn chatter
-        S.r_f[i] = r
-        S.e_prev[i] = ei
-        S.K_t[i] = min(k + dt * P.gamma_K * r * r, P.K_max[i])
-        S.beta_t[i] = min(beta + dt * P.gamma_beta * abs(r), P.beta_max[i])
+        u[i] = -d * k * (ei - state[S.e0 + i] + lam * state[S.int_e + i]) - d * state[S.Pi + i]
+        state[S.int_e + i] += dt * ei
+        state[S.Pi + i] += dt * beta * sign_of(mode, kt, ei)
+        r_raw = (ei - state[S.e_prev + i]) / dt + lam * ei  # r = e' + Lambda e, backward difference
+        r = state[S.r_f + i] + a * (r_raw - state[S.r_f + i])  # low-pass: removes the Sgn chatter
+        state[S.r_f + i] = r
+        state[S.e_prev + i] = ei
+        state[S.K_t + i] = min(k + dt * params[P.gamma_K] * r * r, params[P.K_max + i])
+        state[S.beta_t + i] = min(beta + dt * params[P.gamma_beta] * abs(r), params[P.beta_max + i])
 
 
 def _ceiling(value: object, name: str, m: int) -> np.ndarray:

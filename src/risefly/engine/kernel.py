@@ -34,7 +34,7 @@ RECORD_ROW = Layout(
     ],
     mutable=True,
 )
-_record_offsets = RECORD_ROW.offsets_function()
+_record_at = RECORD_ROW.index_function()
 
 
 @kernel
@@ -142,7 +142,7 @@ STREAM = Layout(
     ],
     mutable=True,
 )
-_stream_views = STREAM.views_function()
+_stream_at = STREAM.index_function()
 
 
 @kernel
@@ -150,23 +150,23 @@ def _accumulate(stream, k, e, ym, u):
     """Add sample k to the streaming metrics: ``stream`` = (acc, ring_t, ring_abs_e, dt)."""
     acc, ring_t, ring_e, dt = stream
     m = e.shape[0]
-    S = _stream_views(acc, m)
+    S = _stream_at(acc, m)
     inv = 1.0 / (k + 1.0)
     for i in range(m):
         ei = e[i]
-        d = ei - S.e_mean[i]
-        S.e_mean[i] += d * inv
-        S.e_m2[i] += d * (ei - S.e_mean[i])
-        S.e_sq[i] += ei * ei
-        S.ym_sq[i] += ym[i] * ym[i]
+        d = ei - acc[S.e_mean + i]
+        acc[S.e_mean + i] += d * inv
+        acc[S.e_m2 + i] += d * (ei - acc[S.e_mean + i])
+        acc[S.e_sq + i] += ei * ei
+        acc[S.ym_sq + i] += ym[i] * ym[i]
         ui = u[i]
-        d = ui - S.u_mean[i]
-        S.u_mean[i] += d * inv
-        S.u_m2[i] += d * (ui - S.u_mean[i])
-        S.u_sq[i] += ui * ui
+        d = ui - acc[S.u_mean + i]
+        acc[S.u_mean + i] += d * inv
+        acc[S.u_m2 + i] += d * (ui - acc[S.u_mean + i])
+        acc[S.u_sq + i] += ui * ui
         for j in range(m):
-            S.See[i * m + j] += ei * e[j]
-            S.Suu[i * m + j] += ui * u[j]
+            acc[S.See + i * m + j] += ei * e[j]
+            acc[S.Suu + i * m + j] += ui * u[j]
     slot = k % ring_t.shape[0]
     ring_t[slot] = k * dt
     for i in range(m):
@@ -213,7 +213,7 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     k0, k1, k_last, base, every = span
     m = C.shape[0]
     n = A.shape[0]
-    rx, rxm, ry, rym, ru, rucmd = _record_offsets(n, m)
+    rx, rxm, ry, rym, ru, rucmd = _record_at(R, n, m)
     recording = R.shape[0] > 0
     q = Bm.shape[1]
     # Everything the loop writes per sample lives in one work buffer (the controller state copied
@@ -257,6 +257,7 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     lim_on, u_sat, u_rate = limits
     xm_dot = sig[n : 2 * n]
     plant_f = (A, B, nl, gust, gust_on)
+    reference_f = (Am, Bm, um_table)  # built once: a tuple built per sample costs refcount traffic
     hh = 0.5 * h
     status = 0
     signal = -1
@@ -305,7 +306,6 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
                 status, signal = 2, i
         if status != 0 or k == k_last:
             break
-        reference_f = (Am, Bm, um_table)
         for s in range(substeps):
             ts = t + s * h
             # the first stage at (t_k, x_m(t_k)) is the x_m' just computed for the controller
