@@ -30,6 +30,7 @@ from risefly.engine import SimOptions
 from risefly.errors import InputError
 from risefly.models import PLANTS, Plant, builtin_plant
 from risefly.models.plant import Gust
+from risefly.montecarlo.truth import apply_true_plant
 from risefly.reference import ReferenceModel, builtin_reference, first_order_reference, signals_from_specs
 from risefly.validation import as_vector
 
@@ -50,6 +51,9 @@ _TOP_KEYS = {
     "disturbance",
     "metrics",
     "divergence_bound",
+    "uncertainty",  # read by risefly montecarlo (risefly.montecarlo.uncertainty)
+    "requirement",
+    "true_plant",  # the plant flown when it differs from the design model (risefly.montecarlo.truth)
 }
 
 
@@ -286,6 +290,7 @@ def build_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         divergence_bound=_number(data, "divergence_bound", 1e8),
     )
     controller = build_controller(data.get("controller", {}), plant)
+    plant = apply_true_plant(data.get("true_plant"), plant)  # the controller keeps the design model
     metrics = dict(data.get("metrics", {}))
     Q = as_vector(metrics.get("Q", 1.0), "metrics.Q", plant.p)
     R = as_vector(metrics.get("R", 1.0), "metrics.R", plant.m)

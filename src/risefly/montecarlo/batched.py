@@ -1,0 +1,465 @@
+"""The batched engine: many closed-loop runs in one compiled call, metrics reduced in the loop.
+
+Each run has its own plant matrices A, B, initial state, gust, actuator bias (an additive x'
+term B b) and controller parameters and state; the reference model is the same for every run, so
+its trajectory y_m(t_k) and signals [x_m, x_m', x_m''] are computed once per batch by the
+single-run engine itself (bit for bit the values every single run sees). Runs are laid out as a
+structure of arrays, ``lanes`` runs per group on the innermost index, so the plant arithmetic of a
+group is one SIMD loop per matrix entry; only the non-zero entries of A and B (the union over the
+batch: block-diagonal or sparse plants cost what they hold) are multiplied. The controller kernel
+runs per lane on that lane's row of the parameter and state arrays (every controller of the
+family, the same kernel the single-run engine inlines).
+
+Nothing is recorded per step: the kernel accumulates, per run, the sums of e, e^2, |e| over the
+steady-state window, u, u^2, max |u| and the quadratic index, from which :func:`finish_metrics`
+forms the metrics of :func:`risefly.metrics.compute_metrics` (RMS (7.2)-(7.3), standard deviation
+(7.4)-(7.5) with 1/n, steady-state error, MSE, J (4.7)-(4.8)). Memory is O(1) in the horizon.
+
+The sampled-data semantics are those of :func:`risefly.engine.kernel.run_loop`: controller at
+t_k = k dt on y(t_k), zero-order hold, Euler or RK4 with substeps, actuator rate and saturation
+limits, divergence when |u_cmd| or |x| leaves the bound (the run's sums then cover the samples up
+to and including the failing one, as the single-run record does).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from risefly.controllers.dispatch import FAST, controller_step
+from risefly.engine.kernel import _nl, _row, _row_at, _row_of, run_loop
+
+#: Runs per structure-of-arrays group (measured on the Osprey: 8 lanes beat 4 and 16; see the benchmark).
+LANES = 8
+
+# raw sums per run: S2e, S1e, Stail (m each), S2u, S1u, maxu (m each), J, samples, status, index
+RAW_FIXED = 4
+
+
+def raw_width(m: int) -> int:
+    """Columns of the raw per-run output of :func:`run_batch`."""
+    return 6 * m + RAW_FIXED
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, dx, ddg, L):
+    """Dx = A x + B u + f(x) + gust + bias for every lane; ddg = d_g' (all arrays (., L))."""
+    n = xs.shape[0]
+    for i in range(n):
+        for ll in range(L):
+            dx[i, ll] = 0.0
+    for k in range(Av.shape[0]):
+        r = Ar[k]
+        c = Ac[k]
+        for ll in range(L):
+            dx[r, ll] += Av[k, ll] * xs[c, ll]
+    for k in range(Bv.shape[0]):
+        r = Br[k]
+        c = Bc[k]
+        for ll in range(L):
+            dx[r, ll] += Bv[k, ll] * u[c, ll]
+    nl_state, nl_of, nl_fun, nl_coef = nl
+    for k in range(nl_coef.shape[0]):
+        s = nl_state[k]
+        o = nl_of[k]
+        f = nl_fun[k]
+        cf = nl_coef[k]
+        for ll in range(L):
+            dx[s, ll] += cf * _nl(f, xs[o, ll])
+    for ll in range(L):
+        ddg[ll] = 0.0
+    if gust_any:
+        for ll in range(L):
+            if gp[0, ll] != 0.0:
+                H = gp[2, ll]
+                d = dg[ll]
+                if d >= 0.0 and d <= 2.0 * H:
+                    shape = gp[1, ll] / (2.0 * gp[3, ll]) * (1.0 - np.cos(np.pi * d / H))
+                    for i in range(n):
+                        dx[i, ll] += shape * gvec[i]
+                if ts >= gp[4, ll]:
+                    ddg[ll] = gp[6, ll] + xs[int(gp[5, ll]), ll]
+    if dwin[2] != 0.0 and ts >= dwin[0] and ts < dwin[1]:
+        for i in range(n):
+            for ll in range(L):
+                dx[i, ll] += dv[i, ll]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _robust_lanes(cp, cs, dt, e, u, L):
+    """The robust law (3.16)-(3.17) of :func:`risefly.controllers.robust.robust_step`, lanes innermost.
+
+    ``cp`` (params, L) and ``cs`` (state, L) hold each lane's column of the layout robust_step
+    documents; the arithmetic is the same expression for expression, so it vectorises across lanes.
+    """
+    m = e.shape[0]
+    for ll in range(L):
+        if cs[0, ll] == 0.0:
+            for i in range(m):
+                cs[1 + i, ll] = e[i, ll]
+                cs[1 + m + i, ll] = 0.0
+                cs[1 + 2 * m + i, ll] = 0.0
+            cs[0, ll] = 1.0
+    for i in range(m):
+        for ll in range(L):
+            d = cp[2 + i, ll]
+            k = cp[2 + m + i, ll]
+            lam = cp[2 + 2 * m + i, ll]
+            beta = cp[2 + 3 * m + i, ll]
+            ei = e[i, ll]
+            integ = cs[1 + m + i, ll]
+            pi = cs[1 + 2 * m + i, ll]
+            u[i, ll] = -d * k * (ei - cs[1 + i, ll] + lam * integ) - d * pi
+            s = (1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)) if cp[0, ll] == 0.0 else np.tanh(cp[1, ll] * ei)
+            cs[1 + m + i, ll] = integ + dt * ei
+            cs[1 + 2 * m + i, ll] = pi + dt * beta * s
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+def run_batch(
+    Avals,
+    Ar,
+    Ac,
+    Bvals,
+    Br,
+    Bc,
+    C,
+    nl,
+    gvec,
+    gpar,
+    dvec,
+    dwin,
+    ym_tab,
+    sig_tab,
+    reads_ref,
+    kind,
+    lanes_law,
+    cparams,
+    cstate0,
+    limits,
+    rk4,
+    x0,
+    dt,
+    substeps,
+    n_steps,
+    bound,
+    k_tail,
+    Qd,
+    Rd,
+    lanes,
+    out,
+):
+    """Run ``x0.shape[0]`` closed loops; write each run's raw sums into ``out`` (runs, raw_width(m)).
+
+    Per run r: ``Avals[r]`` the entries of A at (Ar, Ac), ``Bvals[r]`` of B at (Br, Bc), ``gpar[r]``
+    the gust parameters ([enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]),
+    ``dvec[r]`` an additive x' term switched on for ``dwin[0] <= t < dwin[1]`` when ``dwin[2]``,
+    ``cparams[r]``/``cstate0[r]`` the controller's parameters and initial state, ``x0[r]``.
+    Shared: C, the nonlinear terms ``nl``, the gust direction ``gvec``, the reference outputs
+    ``ym_tab[k]`` and signals ``sig_tab[k]`` (read when ``reads_ref``), limits, Q and R diagonals.
+    ``k_tail``: first sample of the steady-state window. ``lanes_law``: 1 runs the robust law
+    across lanes (:func:`_robust_lanes`), 0 calls the controller's kernel lane by lane.
+    """
+    R_ = x0.shape[0]
+    n = x0.shape[1]
+    m = C.shape[0]
+    L = LANES  # a compile-time constant: the lane loops unroll into whole SIMD vectors
+    P = cparams.shape[1]
+    S = cstate0.shape[1]
+    W = 6 * m + 1
+    lim_on, u_sat, u_rate = limits
+    nA = Ar.shape[0]
+    nB = Br.shape[0]
+    gust_any = False
+    for r in range(R_):
+        if gpar[r, 0] != 0.0:
+            gust_any = True
+    # C as (output, state, value) triples: the Osprey's C picks one state per output
+    cnz = 0
+    for i in range(m):
+        for j in range(n):
+            if C[i, j] != 0.0:
+                cnz += 1
+    Ci = np.zeros(cnz, np.int64)
+    Cj = np.zeros(cnz, np.int64)
+    Cv = np.zeros(cnz)
+    cnz = 0
+    for i in range(m):
+        for j in range(n):
+            if C[i, j] != 0.0:
+                Ci[cnz] = i
+                Cj[cnz] = j
+                Cv[cnz] = C[i, j]
+                cnz += 1
+    # group buffers, (., L) with lanes innermost
+    x = np.zeros((n, L))
+    xt = np.zeros((n, L))
+    k1 = np.zeros((n, L))
+    k2 = np.zeros((n, L))
+    k3 = np.zeros((n, L))
+    k4 = np.zeros((n, L))
+    dg = np.zeros(L)
+    dgt = np.zeros(L)
+    g1 = np.zeros(L)
+    g2 = np.zeros(L)
+    g3 = np.zeros(L)
+    g4 = np.zeros(L)
+    u = np.zeros((m, L))
+    uc = np.zeros((m, L))
+    e = np.zeros((m, L))
+    y = np.zeros((m, L))
+    Av = np.zeros((nA, L))
+    Bv = np.zeros((nB, L))
+    gp = np.zeros((7, L))
+    dv = np.zeros((n, L))
+    cp = np.zeros((L, P))
+    cs = np.zeros((L, S))
+    cpT = np.zeros((P, L))
+    csT = np.zeros((S, L))
+    acc = np.zeros((W, L))
+    bad = np.zeros(L)
+    active = np.zeros(L, dtype=np.bool_)
+    e1 = np.zeros(m)
+    y1 = np.zeros(m)
+    u1 = np.zeros(m)
+    x1 = np.zeros(n)
+    nothing = np.empty(0)
+    h = dt / substeps
+    hh = 0.5 * h
+    for g0 in range(0, R_, L):
+        nl_ = min(L, R_ - g0)
+        for ll in range(L):
+            r = g0 + min(ll, nl_ - 1)  # a partial group repeats its last run in the spare lanes
+            for k in range(nA):
+                Av[k, ll] = Avals[r, k]
+            for k in range(nB):
+                Bv[k, ll] = Bvals[r, k]
+            for k in range(7):
+                gp[k, ll] = gpar[r, k]
+            for i in range(n):
+                dv[i, ll] = dvec[r, i]
+                x[i, ll] = x0[r, i]
+            for k in range(P):
+                cp[ll, k] = cparams[r, k]
+                cpT[k, ll] = cparams[r, k]
+            for k in range(S):
+                cs[ll, k] = cstate0[r, k]
+                csT[k, ll] = cstate0[r, k]
+            for i in range(m):
+                u[i, ll] = 0.0
+            for k in range(W):
+                acc[k, ll] = 0.0
+            dg[ll] = 0.0
+            active[ll] = ll < nl_
+        n_active = nl_
+        for k in range(n_steps + 1):
+            t = k * dt
+            ym = ym_tab[k]
+            for i in range(m):
+                for ll in range(L):
+                    y[i, ll] = 0.0
+            for q in range(cnz):
+                i = Ci[q]
+                j = Cj[q]
+                c = Cv[q]
+                for ll in range(L):
+                    y[i, ll] += c * x[j, ll]
+            for i in range(m):
+                for ll in range(L):
+                    e[i, ll] = y[i, ll] - ym[i]
+            if lanes_law == 1:
+                _robust_lanes(cpT, csT, dt, e, uc, L)
+            else:
+                ref = sig_tab[k]
+                for ll in range(L):
+                    for i in range(m):
+                        e1[i] = e[i, ll]
+                        y1[i] = y[i, ll]
+                    if reads_ref:
+                        for i in range(n):
+                            x1[i] = x[i, ll]
+                        controller_step(kind, cp[ll], cs[ll], t, dt, e1, y1, ym, ref, x1, u1)
+                    else:
+                        controller_step(kind, cp[ll], cs[ll], t, dt, e1, y1, ym, nothing, nothing, u1)
+                    for i in range(m):
+                        uc[i, ll] = u1[i]
+            tail = 1.0 if k >= k_tail else 0.0
+            for ll in range(L):
+                bad[ll] = 0.0
+            for i in range(m):
+                qi = Qd[i]
+                ri = Rd[i]
+                if lim_on:
+                    lo_r = -u_rate[i] * dt
+                    hi_r = u_rate[i] * dt
+                    sat = u_sat[i]
+                    for ll in range(L):
+                        du = min(max(uc[i, ll] - u[i, ll], lo_r), hi_r)
+                        u[i, ll] = min(max(u[i, ll] + du, -sat), sat)
+                else:
+                    for ll in range(L):
+                        u[i, ll] = uc[i, ll]
+                for ll in range(L):
+                    ei = e[i, ll]
+                    ui = u[i, ll]
+                    acc[i, ll] += ei * ei
+                    acc[m + i, ll] += ei
+                    acc[2 * m + i, ll] += tail * abs(ei)
+                    acc[3 * m + i, ll] += ui * ui
+                    acc[4 * m + i, ll] += ui
+                    acc[5 * m + i, ll] = max(acc[5 * m + i, ll], abs(ui))
+                    acc[6 * m, ll] += qi * ei * ei + ri * ui * ui
+                    bad[ll] += 0.0 if abs(uc[i, ll]) <= bound else 1.0
+            for ll in range(L):
+                if active[ll] and bad[ll] != 0.0:
+                    for i in range(m):
+                        if not (abs(uc[i, ll]) <= bound):
+                            _finish_lane(out, g0 + ll, acc, ll, k + 1, 2, i)
+                            break
+                    active[ll] = False
+                    n_active -= 1
+            if k == n_steps or n_active == 0:
+                break
+            for s in range(substeps):
+                ts = t + s * h
+                if not rk4:
+                    _plant_derivative(x, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k1, g1, L)
+                    for i in range(n):
+                        for ll in range(L):
+                            x[i, ll] += h * k1[i, ll]
+                    for ll in range(L):
+                        dg[ll] += h * g1[ll]
+                else:
+                    _plant_derivative(x, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k1, g1, L)
+                    for i in range(n):
+                        for ll in range(L):
+                            xt[i, ll] = x[i, ll] + hh * k1[i, ll]
+                    for ll in range(L):
+                        dgt[ll] = dg[ll] + hh * g1[ll]
+                    _plant_derivative(
+                        xt, dgt, u, ts + hh, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k2, g2, L
+                    )
+                    for i in range(n):
+                        for ll in range(L):
+                            xt[i, ll] = x[i, ll] + hh * k2[i, ll]
+                    for ll in range(L):
+                        dgt[ll] = dg[ll] + hh * g2[ll]
+                    _plant_derivative(
+                        xt, dgt, u, ts + hh, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k3, g3, L
+                    )
+                    for i in range(n):
+                        for ll in range(L):
+                            xt[i, ll] = x[i, ll] + h * k3[i, ll]
+                    for ll in range(L):
+                        dgt[ll] = dg[ll] + h * g3[ll]
+                    _plant_derivative(
+                        xt, dgt, u, ts + h, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k4, g4, L
+                    )
+                    for i in range(n):
+                        for ll in range(L):
+                            x[i, ll] += h / 6.0 * (k1[i, ll] + 2.0 * k2[i, ll] + 2.0 * k3[i, ll] + k4[i, ll])
+                    for ll in range(L):
+                        dg[ll] += h / 6.0 * (g1[ll] + 2.0 * g2[ll] + 2.0 * g3[ll] + g4[ll])
+            for ll in range(L):
+                bad[ll] = 0.0
+            for i in range(n):
+                for ll in range(L):
+                    bad[ll] += 0.0 if abs(x[i, ll]) <= bound else 1.0
+            for ll in range(L):
+                if active[ll] and bad[ll] != 0.0:
+                    for i in range(n):
+                        if not (abs(x[i, ll]) <= bound):
+                            _finish_lane(out, g0 + ll, acc, ll, k + 1, 1, i)
+                            break
+                    active[ll] = False
+                    n_active -= 1
+                if not active[ll]:
+                    # a finished lane is still integrated with the others (SIMD): park it at rest
+                    for i in range(n):
+                        x[i, ll] = 0.0
+                    for i in range(m):
+                        u[i, ll] = 0.0
+            if n_active == 0:
+                break
+        for ll in range(nl_):
+            if active[ll]:
+                _finish_lane(out, g0 + ll, acc, ll, n_steps + 1, 0, -1)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _finish_lane(out, r, acc, ll, count, status, index):
+    """Write lane ``ll``'s sums and its (samples, status, index) to row ``r`` of ``out``."""
+    W = acc.shape[0]
+    for k in range(W):
+        out[r, k] = acc[k, ll]
+    out[r, W] = count
+    out[r, W + 1] = status
+    out[r, W + 2] = index
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
+def reference_signals(xm_rec, Am, Bm, um_table, per, second, inv_dt):
+    """[x_m, x_m', x_m''] at every sample, by the single-run engine's expressions (see run_loop)."""
+    N = xm_rec.shape[0]
+    n = xm_rec.shape[1]
+    q = Bm.shape[1]
+    sig = np.zeros((N, 3 * n))
+    um_dot = np.zeros(q)
+    for k in range(N):
+        r0 = k * per
+        rp = (k - 1) * per if k > 0 else 0
+        s = sig[k]
+        for i in range(n):
+            s[i] = xm_rec[k, i]
+        for i in range(n):
+            s[n + i] = _row(Am, i, s) + _row_of(Bm, i, um_table, r0)
+        if second:
+            for j in range(q):
+                um_dot[j] = (um_table[r0, j] - um_table[rp, j]) * inv_dt
+            for i in range(n):
+                s[2 * n + i] = _row_at(Am, i, s, n) + _row(Bm, i, um_dot)
+    return sig
+
+
+def reference_trajectory(reference, controller, options, n: int, m: int, C: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(x_m, y_m) at every sample, run by :func:`run_loop` itself on a plant that stays at rest.
+
+    The reference model (3.1) does not depend on the plant, so these are exactly the values of
+    every single run with the same reference, controller kind and options.
+    """
+    from risefly.controllers.dispatch import kind_tag
+
+    um_table = reference.sample_inputs(options.input_times())
+    N = options.n_steps + 1
+    R = np.empty((N, 2 * n + 4 * m))
+    zero_nl = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    xm_signals = np.empty(0) if controller.reads & {"x_m", "x"} else None
+    count, status, _ = run_loop(
+        np.zeros((n, n)),
+        np.zeros((n, m)),
+        C,
+        reference.A_m,
+        reference.B_m,
+        zero_nl,
+        (np.zeros(n), np.zeros(7)),
+        None,
+        um_table,
+        kind_tag(controller.kind),
+        controller.params(),
+        controller.initial_state(),
+        xm_signals,
+        controller.reads_second_derivative,
+        (False, np.full(m, np.inf), np.full(m, np.inf)),
+        options.integrator == "rk4",
+        np.zeros(n),
+        reference.x_m0,
+        options.dt,
+        int(options.substeps),
+        np.inf,
+        R,
+    )
+    if count != N:  # a controller output went NaN on the resting plant: the reference itself is fine
+        raise RuntimeError("reference trajectory: the run at rest stopped early")
+    xm = np.ascontiguousarray(R[:, n : 2 * n])
+    ym = np.ascontiguousarray(R[:, 2 * n + m : 2 * n + 2 * m])
+    return xm, ym, um_table
