@@ -118,6 +118,8 @@ def run_sweep(
     out = Path(out)
     sweep = Sweep(spec)
     store.prepare(out, manifest(sweep))
+    if not scheduler:
+        sweep.warm_up()  # compile before the clock of the progress bar starts
     bar = store.Progress(sweep.draws, f"montecarlo {sweep.scenario.controller.name}", sys.stderr if progress else None)
     todo = []
     resumed = 0
@@ -144,7 +146,6 @@ def run_sweep(
 
 
 def _run_local(sweep: Sweep, todo: list[int], workers: int, done: Callable[[int, dict], None]) -> None:
-    sweep.warm_up()
     _WORKER_SWEEPS[_key(sweep.spec)] = sweep
     pending: dict[Any, int] = {}
     queue = list(todo)

@@ -205,14 +205,19 @@ def _expand(target: str, table: Mapping[str, Any], scenario: Any, where: str) ->
     if not match:
         raise InputError(f"{where}: cannot read target {target!r}; write e.g. A, A[pitch_rate,velocity], gust.onset")
     base, idx = match.group(1), match.group(2)
-    dist = _distribution(table, where)
+    dists: list[Distribution] = []  # built after the target's names resolved, so those errors come first
     mode = str(table.get("mode", "relative"))
     if mode not in MODES:
         raise InputError(f"{where}: unknown mode {mode!r}; use one of {', '.join(MODES)}")
     keep_zero = mode in ("absolute", "replace")
 
     def var(name: str, kind: str, index: tuple[Any, ...], nominal: float) -> Variable:
-        return Variable(name, kind, index, dist, mode, float(nominal))
+        if not dists:
+            try:
+                dists.append(_distribution(table, where))
+            except InputError as exc:
+                raise InputError(f"{where} ({target}): {exc}") from None
+        return Variable(name, kind, index, dists[0], mode, float(nominal))
 
     if base in ("A", "B"):
         M = plant.A if base == "A" else plant.B
@@ -319,10 +324,14 @@ def check_draws(draws: Any) -> int:
     return int(draws)
 
 
-def _requirements(table: Any, model: UncertaintyModel) -> None:
+def _requirements(table: Any, model: UncertaintyModel, prefix: str = "") -> None:
     if not isinstance(table, Mapping):
         raise InputError("[requirement] must be a table of metric = bound entries")
     for key, val in table.items():
+        key = f"{prefix}{key}"
+        if isinstance(val, Mapping) and val and not set(val) & {"max", "min"}:
+            _requirements(val, model, f"{key}.")  # rms_error.pitch_rate written as a dotted key
+            continue
         if key in ("no_divergence", "inputs_within_limits"):
             if not isinstance(val, bool):
                 raise InputError(f"[requirement] {key} must be true or false")

@@ -1,0 +1,211 @@
+"""risefly montecarlo: the batched engine against the single-run engine, specs, store, statistics, replay."""
+
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from risefly.cli import main
+from risefly.controllers import CONTROLLERS
+from risefly.engine import simulate
+from risefly.metrics import compute_metrics
+from risefly.montecarlo import store
+from risefly.montecarlo.stats import cvar, failure_intervals, summarize
+from risefly.montecarlo.sweep import Sweep, SweepSpec
+from risefly.scenario import build_scenario, read_scenario
+from risefly.tuning import write_scenario
+
+METRIC_KEYS = ("rms_error", "ss_error", "std_error", "mse", "rms_input", "std_input")
+
+
+def scenario_file(tmp_path: Path, extra: list[dict] | None = None, keep: bool = True, **top) -> str:
+    """The shipped example scenario with changed top-level keys and extra (or only: keep=False) parameters."""
+    data, _ = read_scenario("osprey_montecarlo")
+    data.update(top)
+    params = data["uncertainty"]["parameter"] if keep else []
+    data["uncertainty"] = {**data["uncertainty"], "parameter": params + (extra or [])}
+    path = tmp_path / "mc.toml"
+    write_scenario(data, path)
+    return str(path)
+
+
+def single_run_metrics(sweep: Sweep, values: np.ndarray):
+    sc = build_scenario(sweep.scenario_data(values))
+    rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
+    return rec, compute_metrics(rec, sc.Q, sc.R)
+
+
+def assert_matches(cols, r, rec, mt):
+    assert cols["samples"][r] == rec.t.size
+    assert (cols["diverged"][r]) == (not rec.ok)
+    if not rec.ok:
+        return
+    d = mt.as_dict()
+    for key in METRIC_KEYS:
+        for name, val in d[key].items():
+            got = cols[f"{key}.{name}"][r]
+            assert abs(got - val) <= 1e-12 * abs(val) + 1e-300, (key, name, got, val)
+    for key in ("J", "mse_mean"):
+        assert abs(cols[key][r] - d[key]) <= 1e-12 * abs(d[key]), key
+    assert cols["max_abs_input.elevator"][r] == pytest.approx(np.max(np.abs(rec.u[:, 0])), rel=1e-12)
+
+
+# Each controller under a different option set (every option is a runtime flag of one compiled kernel).
+OPTIONS = {
+    "robust": {"integrator": "rk4", "substeps": 2, "limits": {"apply": True}},
+    "robust_optimal": {"integrator": "euler", "substeps": 2},
+    "robust_adaptive": {"integrator": "rk4"},
+    "nn_robust": {"limits": {"apply": True}},
+    "mackunis2009": {},
+    "pid": {"integrator": "rk4", "substeps": 1},
+    "lqr": {"substeps": 3},
+    "robust_selftuning": {"limits": {"apply": True}},
+}
+
+
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS))
+def test_batched_equals_single_run(tmp_path, controller):
+    extra = [
+        {"target": "bias[elevator|rudder]", "distribution": "normal", "mean": 0.0, "std": 0.01, "mode": "absolute"},
+        {"target": "effectiveness[aileron]", "distribution": "uniform", "lo": 0.7, "hi": 1.0, "mode": "replace"},
+    ]
+    if controller == "robust":
+        extra.append({"target": "gain.K", "distribution": "uniform", "lo": -0.2, "hi": 0.2, "mode": "relative"})
+    path = scenario_file(tmp_path, extra, horizon=6.0, **OPTIONS[controller])
+    sweep = Sweep(SweepSpec(path, controller=controller, draws=1000))
+    values = sweep.model.values(sweep.chunk_normals(0)[:11])  # 11 runs: one full group of 8 lanes and a partial one
+    cols = sweep.evaluate(values, threads=2)
+    for r in range(values.shape[0]):
+        rec, mt = single_run_metrics(sweep, values[r])
+        assert_matches(cols, r, rec, mt)
+
+
+def test_divergence_matches_single_run(tmp_path):
+    # a huge B error flips the sign of CB on some draws: those runs diverge in both engines alike
+    extra = [{"target": "B[roll_rate,aileron]", "distribution": "uniform", "lo": -2.5, "hi": 0.5, "mode": "relative"}]
+    extra.append({"target": "A", "distribution": "uniform", "lo": -0.3, "hi": 0.3})
+    path = scenario_file(tmp_path, extra, keep=False, horizon=5.0, divergence_bound=1e3)
+    sweep = Sweep(SweepSpec(path, draws=1000))
+    values = sweep.model.values(sweep.chunk_normals(0)[:16])
+    cols = sweep.evaluate(values)
+    assert cols["diverged"].any() and not cols["diverged"].all()
+    for r in range(16):
+        rec, mt = single_run_metrics(sweep, values[r])
+        assert_matches(cols, r, rec, mt)
+        assert cols["passed"][r] == (not cols["diverged"][r] and cols["worst_relative_rms_error"][r] <= 0.1)
+
+
+def test_chunks_do_not_depend_on_threads_and_seed_by_chunk_index(tmp_path):
+    path = scenario_file(tmp_path, horizon=1.0)
+    sweep = Sweep(SweepSpec(path, draws=2500, chunk_size=1000))
+    assert sweep.n_chunks == 3 and sweep.chunk_rows(2) == (2000, 500)
+    a = sweep.chunk_table(1, threads=1)
+    b = sweep.chunk_table(1, threads=2)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    spawned = np.random.SeedSequence(sweep.model.seed).spawn(3)[1]
+    expect = np.random.default_rng(spawned).standard_normal((1000, len(sweep.model.variables)))
+    np.testing.assert_array_equal(sweep.chunk_normals(1), expect)
+
+
+def test_cli_sweep_resumes_and_replays_worst_run(tmp_path, capsys):
+    path = scenario_file(tmp_path, horizon=2.0)
+    out = tmp_path / "out"
+    argv = ["montecarlo", path, "--draws", "2100", "--chunk-size", "1000", "--out", str(out), "--json", "--no-progress"]
+    assert main(argv) == 0
+    first = json.loads(capsys.readouterr().out)
+    rob = first["controllers"]["robust"]
+    assert rob["chunks_computed"] == 3 and rob["failure"]["runs"] == 2100
+    # a damaged chunk is recomputed, whole ones are read back
+    store.chunk_path(out / "robust", 1).write_bytes(b"not parquet")
+    assert main(argv) == 0
+    again = json.loads(capsys.readouterr().out)["controllers"]["robust"]
+    assert again["chunks_computed"] == 1 and again["chunks_resumed"] == 2
+    assert again["failure"] == rob["failure"] and again["cvar"] == rob["cvar"]
+    frame = store.read_results(out / "robust")
+    assert frame["run"].tolist() == list(range(2100))
+    assert (out / "report.html").read_text().count("<img") == 1
+    # the worst run replays in `risefly simulate` bit for bit
+    worst = Path(rob["worst_runs"][0])
+    run = int(worst.stem.split("run")[-1])
+    res = subprocess.run([sys.executable, "-m", "risefly.cli", "simulate", str(worst), "--json"], capture_output=True,
+                         text=True)
+    assert res.returncode in (0, 1), res.stderr
+    replay = json.loads(res.stdout)["metrics"]
+    row = frame[frame["run"] == run].iloc[0]
+    for key in METRIC_KEYS:
+        for name, val in replay[key].items():
+            assert abs(row[f"{key}.{name}"] - val) <= 1e-12 * abs(val) + 1e-300
+    sweep = Sweep(SweepSpec(path, draws=2100, chunk_size=1000))
+    values = np.array([row[v] for v in sweep.model.names])
+    rec, mt = single_run_metrics(sweep, values)
+    assert json.loads(json.dumps(mt.as_dict())) == replay  # the file reconstructs every bit of the draw
+    written = np.array(tomllib.loads(worst.read_text())["true_plant"]["A"])
+    np.testing.assert_array_equal(written, sweep.perturbed(values[None])["A"][0])
+    assert rec.status == row["status"]
+
+
+def test_resume_refuses_another_sweep(tmp_path, capsys):
+    path = scenario_file(tmp_path, horizon=0.5)
+    out = tmp_path / "o"
+    assert main(["montecarlo", path, "--draws", "1000", "--out", str(out), "--json", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["montecarlo", path, "--draws", "1000", "--seed", "7", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "another sweep" in err
+
+
+@pytest.mark.parametrize(
+    ("extra", "flags", "needle"),
+    [
+        ([{"target": "A[pitch_rate,banana]"}], [], "unknown state 'banana'"),
+        ([{"target": "wing_area"}], [], "unknown parameter 'wing_area'"),
+        ([{"target": "A", "distribution": "uniform", "lo": 0.3, "hi": -0.3}], [], "lo = 0.3 > hi = -0.3"),
+        ([{"target": "gain.K", "distribution": "lognormal", "lo": 1, "hi": 2}], [], "unknown distribution"),
+        ([{"target": "noise"}], [], "sensor noise"),
+        ([], ["--draws", "-5"], "draws must be a positive integer"),
+        ([], ["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the Dask scheduler"),
+    ],
+)
+def test_bad_specs_one_line_exit_2(tmp_path, capsys, extra, flags, needle):
+    path = scenario_file(tmp_path, extra, horizon=0.5)
+    code = main(["montecarlo", path, "--out", str(tmp_path / "o"), "--no-progress", *flags])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and needle in err, err
+
+
+def test_unknown_requirement_metric(tmp_path, capsys):
+    data, _ = read_scenario("osprey_montecarlo")
+    data["requirement"] = {"rms_error.banana": 0.1}
+    path = tmp_path / "r.toml"
+    write_scenario(data, path)
+    assert main(["montecarlo", str(path), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "unknown metric 'rms_error.banana'" in capsys.readouterr().err
+
+
+def test_statistics():
+    f = failure_intervals(0, 2996)
+    assert f["upper_bound_one_sided"] == pytest.approx(1e-3, rel=0.01)  # the "3/n" rule
+    f = failure_intervals(10, 1000)
+    lo, hi = f["clopper_pearson"]
+    wlo, whi = f["wilson"]
+    assert lo < 0.01 < hi and wlo < 0.01 < whi and lo < wlo  # the exact interval is the wider
+    v = np.arange(1, 101, dtype=float)
+    assert cvar(v, 0.05) == pytest.approx(98.0) and cvar(v, 0.01) == 100.0
+    assert cvar(np.append(v, np.inf), 0.05) == np.inf
+    import pandas as pd
+
+    rng = np.random.default_rng(0)
+    a = rng.uniform(size=4000)
+    b = rng.uniform(size=4000)
+    err = a**3 + 0.01 * b
+    frame = pd.DataFrame({"a": a, "b": b, "worst_relative_rms_error": err, "passed": err < 0.9,
+                          "status": ["ok"] * 4000})
+    s = summarize(frame, ["b", "a"])
+    assert list(s["sensitivity"]) == ["a", "b"] and s["sensitivity"]["a"]["error"] > 0.95
+    assert s["failure"]["failures"] == int(np.sum(err >= 0.9))
