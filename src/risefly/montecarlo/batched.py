@@ -41,7 +41,7 @@ def raw_width(m: int) -> int:
     return 6 * m + RAW_FIXED
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
 def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, dx, ddg, L):
     """Dx = A x + B u + f(x) + gust + bias for every lane; ddg = d_g' (all arrays (., L))."""
     n = xs.shape[0]
