@@ -48,4 +48,5 @@ def test_subset_simulation_agrees_with_plain_monte_carlo(tmp_path, capsys):
     assert lo <= cp_hi and cp_lo <= hi, (sub, mc)  # the two intervals overlap
     sd = np.hypot(np.sqrt(mc["p_hat"] * (1 - mc["p_hat"]) / 20000), sub["p"] * sub["cov"])
     assert abs(sub["p"] - mc["p_hat"]) < 3.0 * sd  # and the estimates differ by less than 3 combined sd
-    assert sub["evaluations"] < 20000 / 4
+    plain = (1.0 - sub["p"]) / (sub["p"] * sub["cov"] ** 2)  # plain sampling runs for the same c.o.v.
+    assert sub["evaluations"] < plain / 2
