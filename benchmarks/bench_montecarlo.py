@@ -78,23 +78,45 @@ def main() -> None:
             t0 = time.perf_counter()
             sweep.evaluate(values, threads=1)
             best_batch = min(best_batch, (time.perf_counter() - t0) / len(values))
-        print(f"Osprey 10 s robust runs, +-30 % A/B draws, one thread (best of {args.repeat}); metrics agree to {worst:.1e}")
+        print(
+            f"Osprey 10 s robust runs, +-30 % A/B draws, one thread (best of {args.repeat}); "
+            f"metrics agree to {worst:.1e}"
+        )
         print(f"  single-run engine, loop only      : {1 / best_loop:8.0f} runs/s/core ({best_loop * 1e3:.3f} ms/run)")
         print(f"  single-run engine, run + metrics  : {1 / best_wall:8.0f} runs/s/core ({best_wall * 1e3:.3f} ms/run)")
-        print(f"  batched engine ({args.batch} runs a call) : {1 / best_batch:8.0f} runs/s/core "
-              f"({best_batch * 1e3:.3f} ms/run)")
+        print(
+            f"  batched engine ({args.batch} runs a call) : {1 / best_batch:8.0f} runs/s/core "
+            f"({best_batch * 1e3:.3f} ms/run)"
+        )
         print(f"  batched / single loop only        : {best_loop / best_batch:8.2f} x")
         print(f"  batched / single run + metrics    : {best_wall / best_batch:8.2f} x")
         if args.end_to_end:
             out = tmp / "sweep"
-            cmd = [sys.executable, "-m", "risefly.cli", "montecarlo", path, "--draws", str(args.end_to_end),
-                   "--chunk-size", "5000", "--out", str(out), "--no-progress", "--json", "--worst", "1"]
+            cmd = [
+                sys.executable,
+                "-m",
+                "risefly.cli",
+                "montecarlo",
+                path,
+                "--draws",
+                str(args.end_to_end),
+                "--chunk-size",
+                "5000",
+                "--out",
+                str(out),
+                "--no-progress",
+                "--json",
+                "--worst",
+                "1",
+            ]
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
             total = time.perf_counter() - t0
             files = list((out / "robust").glob("chunk-*.parquet"))
-            print(f"  end to end: {args.end_to_end} runs on {os.cpu_count()} cores in {total:.1f} s "
-                  f"({args.end_to_end / total:.0f} runs/s), {len(files)} Parquet chunks on disk")
+            print(
+                f"  end to end: {args.end_to_end} runs on {os.cpu_count()} cores in {total:.1f} s "
+                f"({args.end_to_end / total:.0f} runs/s), {len(files)} Parquet chunks on disk"
+            )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

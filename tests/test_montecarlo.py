@@ -132,8 +132,9 @@ def test_cli_sweep_resumes_and_replays_worst_run(tmp_path, capsys):
     # the worst run replays in `risefly simulate` bit for bit
     worst = Path(rob["worst_runs"][0])
     run = int(worst.stem.split("run")[-1])
-    res = subprocess.run([sys.executable, "-m", "risefly.cli", "simulate", str(worst), "--json"], capture_output=True,
-                         text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "risefly.cli", "simulate", str(worst), "--json"], capture_output=True, text=True
+    )
     assert res.returncode in (0, 1), res.stderr
     replay = json.loads(res.stdout)["metrics"]
     row = frame[frame["run"] == run].iloc[0]
@@ -204,8 +205,9 @@ def test_statistics():
     a = rng.uniform(size=4000)
     b = rng.uniform(size=4000)
     err = a**3 + 0.01 * b
-    frame = pd.DataFrame({"a": a, "b": b, "worst_relative_rms_error": err, "passed": err < 0.9,
-                          "status": ["ok"] * 4000})
+    frame = pd.DataFrame(
+        {"a": a, "b": b, "worst_relative_rms_error": err, "passed": err < 0.9, "status": ["ok"] * 4000}
+    )
     s = summarize(frame, ["b", "a"])
     assert list(s["sensitivity"]) == ["a", "b"] and s["sensitivity"]["a"]["error"] > 0.95
     assert s["failure"]["failures"] == int(np.sum(err >= 0.9))

@@ -74,8 +74,24 @@ def test_dask_equals_local_and_survives_a_killed_worker(tmp_path, short_scenario
 
 def test_driver_sigkill_then_resume(tmp_path, short_scenario):
     out = tmp_path / "mc"
-    cmd = [sys.executable, "-m", "risefly.cli", "montecarlo", short_scenario, "--draws", "12000", "--chunk-size",
-           "1000", "--workers", "1", "--out", str(out), "--no-progress", "--worst", "0"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "risefly.cli",
+        "montecarlo",
+        short_scenario,
+        "--draws",
+        "12000",
+        "--chunk-size",
+        "1000",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--worst",
+        "0",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 300
     try:

@@ -36,8 +36,9 @@ def test_subset_simulation_agrees_with_plain_monte_carlo(tmp_path, capsys):
     path = tmp_path / "rare.toml"
     write_scenario(data, path)
     sweep = Sweep(SweepSpec(str(path), draws=20000, chunk_size=10000))
-    failures = sum(int(np.sum(~sweep.evaluate(sweep.model.values(sweep.chunk_normals(c)), 2)["passed"]))
-                   for c in range(2))
+    failures = sum(
+        int(np.sum(~sweep.evaluate(sweep.model.values(sweep.chunk_normals(c)), 2)["passed"])) for c in range(2)
+    )
     mc = failure_intervals(failures, 20000)
     assert 5e-4 < mc["p_hat"] < 5e-3  # the validation case is in the 1e-3..1e-4 decade as intended
     code = main(["montecarlo", str(path), "--method", "subset", "--level-size", "2000", "--json"])

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -74,9 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if args.limits:
         overrides["limits"] = {"apply": True}
     names = [c.strip() for c in (args.controller or "").split(",") if c.strip()] or [None]
-    specs = [
-        SweepSpec(args.scenario, name, overrides, args.draws, args.seed, args.chunk_size) for name in names
-    ]
+    specs = [SweepSpec(args.scenario, name, overrides, args.draws, args.seed, args.chunk_size) for name in names]
     if args.scheduler:
         from risefly.montecarlo.runner import connect
 
@@ -120,9 +119,7 @@ def _plain(args: argparse.Namespace, specs: list, t0: float) -> int:
         "scenario": scenario_name,
         "out": str(out),
         "report": str(report),
-        "controllers": {
-            n: {**summaries[n], **timing[n], "worst_runs": [str(p) for p in worst[n]]} for n in summaries
-        },
+        "controllers": {n: {**summaries[n], **timing[n], "worst_runs": [str(p) for p in worst[n]]} for n in summaries},
         "timing": {"total_s": time.perf_counter() - t0},
     }
     (out / "summary.json").write_text(json.dumps(_clean(payload), indent=1) + "\n")
@@ -137,9 +134,10 @@ def _plain(args: argparse.Namespace, specs: list, t0: float) -> int:
         cp = f"[{f['clopper_pearson'][0]:.3g}, {f['clopper_pearson'][1]:.3g}]"
         lines.append(f"{n:<20}{f['runs']:>9}{f['failures']:>8}{f['p_hat']:>11.3g}{cp:>26}{s['cvar']['1%']:>11.4g}")
         top = list(s["sensitivity"].items())[:3]
-        lines.append("    drives failures most (Spearman rho with the error): " + ", ".join(
-            f"{k} {v['error']:+.2f}" for k, v in top
-        ))
+        lines.append(
+            "    drives failures most (Spearman rho with the error): "
+            + ", ".join(f"{k} {v['error']:+.2f}" for k, v in top)
+        )
     print("\n".join(lines))
     return 0
 
@@ -151,10 +149,10 @@ def _subset(args: argparse.Namespace, specs: list, t0: float) -> int:
     from risefly.montecarlo.sweep import Sweep
 
     results = {}
+    threads = args.workers or os.cpu_count() or 1
     for spec in specs:
         sweep = Sweep(spec)
         sweep.warm_up()
-        threads = args.workers or __import__("os").cpu_count() or 1
 
         def g(Z: np.ndarray, sweep: Sweep = sweep) -> np.ndarray:
             return sweep.evaluate(sweep.model.values(Z), threads)["score"]
@@ -169,8 +167,12 @@ def _subset(args: argparse.Namespace, specs: list, t0: float) -> int:
             "evaluations": res.evaluations,
             "acceptance": res.acceptance,
         }
-    payload = {"scenario": args.scenario, "method": "subset", "controllers": results,
-               "timing": {"total_s": time.perf_counter() - t0}}
+    payload = {
+        "scenario": args.scenario,
+        "method": "subset",
+        "controllers": results,
+        "timing": {"total_s": time.perf_counter() - t0},
+    }
     if args.json:
         print(json.dumps(_clean(payload)))
     else:

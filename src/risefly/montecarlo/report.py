@@ -76,7 +76,9 @@ def _fmt(v: float) -> str:
     return "inf" if isinstance(v, float) and math.isinf(v) else f"{v:.4g}"
 
 
-def write_html(path: Path, title: str, summaries: dict[str, dict[str, Any]], frames: dict[str, Any], worst: dict) -> Path:
+def write_html(
+    path: Path, title: str, summaries: dict[str, dict[str, Any]], frames: dict[str, Any], worst: dict
+) -> Path:
     """Write the report page; returns its path."""
     names = list(summaries)
     rows = [
@@ -100,11 +102,13 @@ def write_html(path: Path, title: str, summaries: dict[str, dict[str, Any]], fra
         items = list(summaries[n]["sensitivity"].items())[:12]
         sens += f"<h3>{html.escape(n)}</h3><table><tr><th>parameter</th><th>rho (error)</th><th>rho (failure)</th></tr>"
         sens += "".join(
-            f"<tr><td>{html.escape(k)}</td><td>{v['error']:+.3f}</td><td>{v['failure']:+.3f}</td></tr>" for k, v in items
+            f"<tr><td>{html.escape(k)}</td><td>{v['error']:+.3f}</td><td>{v['failure']:+.3f}</td></tr>"
+            for k, v in items
         )
         sens += "</table>"
     worst_html = "".join(
-        f"<li>{html.escape(n)}: " + ", ".join(f"<a href='{html.escape(p.name)}'>{html.escape(p.name)}</a>" for p in ps)
+        f"<li>{html.escape(n)}: "
+        + ", ".join(f"<a href='{html.escape(p.name)}'>{html.escape(p.name)}</a>" for p in ps)
         + "</li>"
         for n, ps in worst.items()
     )

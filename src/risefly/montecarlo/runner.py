@@ -170,7 +170,9 @@ def connect(scheduler: str, timeout: float = 10.0) -> Any:
     try:
         return Client(scheduler, timeout=timeout)
     except (OSError, TimeoutError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler} ({type(exc).__name__}); is it running?") from None
+        raise InputError(
+            f"cannot reach the Dask scheduler at {scheduler} ({type(exc).__name__}); is it running?"
+        ) from None
 
 
 def _run_dask(spec: SweepSpec, todo: list[int], scheduler: str, done: Callable[[int, dict], None]) -> None:

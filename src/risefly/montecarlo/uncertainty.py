@@ -236,7 +236,7 @@ def _expand(target: str, table: Mapping[str, Any], scenario: Any, where: str) ->
             if keep_zero or M[i, j] != 0.0
         ]
         if not out:
-            raise InputError(f"{where}: {target!r} selects only zero entries; use mode = \"absolute\" to vary them")
+            raise InputError(f'{where}: {target!r} selects only zero entries; use mode = "absolute" to vary them')
         return out
     if base in ("x0", "bias", "effectiveness"):
         known = plant.states if base == "x0" else plant.inputs
@@ -303,7 +303,7 @@ def parse_uncertainty(data: Mapping[str, Any], scenario: Any) -> UncertaintyMode
     for i, entry in enumerate(params):
         where = f"[[uncertainty.parameter]] #{i + 1}"
         if not isinstance(entry, Mapping) or "target" not in entry:
-            raise InputError(f"{where} needs a target (e.g. target = \"A\")")
+            raise InputError(f'{where} needs a target (e.g. target = "A")')
         unknown = set(entry) - {"target", "distribution", "lo", "hi", "mean", "std", "mode"}
         if unknown:
             raise InputError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
