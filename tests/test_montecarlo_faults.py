@@ -128,3 +128,39 @@ def test_threaded_local_equals_one_thread(tmp_path, short_scenario):
     frames_equal(store.read_results(tmp_path / "a"), store.read_results(tmp_path / "b"))
     assert np.all(store.read_results(tmp_path / "a")["chunk"].to_numpy() == np.repeat([0, 1], 1000))
     assert threading.active_count() >= 1
+
+
+def _small_disk():
+    import resource
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead
+    resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
+
+
+def test_full_disk_is_one_line_and_resumable(tmp_path, short_scenario):
+    out = tmp_path / "mc"
+    cmd = [
+        sys.executable,
+        "-m",
+        "risefly.cli",
+        "montecarlo",
+        short_scenario,
+        "--draws",
+        "2000",
+        "--chunk-size",
+        "1000",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--worst",
+        "0",
+        "--horizon",
+        "0.5",
+    ]
+    res = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=_small_disk)
+    assert res.returncode == 1, res.stderr
+    assert res.stderr.count("\n") == 1 and "cannot write" in res.stderr and "chunk-000000" in res.stderr
+    assert not list((out / "robust").glob("chunk-*.parquet")) and not list((out / "robust").glob(".chunk-*"))
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert store.read_results(out / "robust")["run"].tolist() == list(range(2000))

@@ -8,6 +8,7 @@ not depend on how many workers there are or on the order chunks finish in.
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -129,7 +130,9 @@ class Sweep:
         self._ctrl_params = ctrl.params()
         self._ctrl_state = ctrl.initial_state()
         self._gain_vars = [(j, v) for j, v in enumerate(self.model.variables) if v.kind == "gain"]
-        self._D = getattr(ctrl, "D", None)
+        # D of the nominal model is written into a drawn run's [controller] table when the class takes it
+        takes_D = "D" in inspect.signature(type(ctrl).__init__).parameters
+        self._D = getattr(ctrl, "D", None) if takes_D else None
 
     # -- chunks -----------------------------------------------------------------------------
     @property
