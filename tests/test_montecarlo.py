@@ -84,6 +84,19 @@ def test_batched_equals_single_run(tmp_path, controller):
         assert_matches(cols, r, rec, mt)
 
 
+def test_batched_robust_tanh_equals_single_run(tmp_path):
+    # the robust law runs across lanes; its tanh(k e) branch (Sec. 3.5) is a separate loop
+    data, _ = read_scenario("osprey_montecarlo")
+    controller = {**data["controller"], "sign_function": "tanh", "tanh_gain": 50.0}
+    path = scenario_file(tmp_path, horizon=6.0, controller=controller)
+    sweep = Sweep(SweepSpec(path, draws=1000))
+    values = sweep.model.values(sweep.chunk_normals(0)[:9])
+    cols = sweep.evaluate(values)
+    for r in range(9):
+        rec, mt = single_run_metrics(sweep, values[r])
+        assert_matches(cols, r, rec, mt)
+
+
 def test_divergence_matches_single_run(tmp_path):
     # a huge B error flips the sign of CB on some draws: those runs diverge in both engines alike
     extra = [{"target": "B[roll_rate,aileron]", "distribution": "uniform", "lo": -2.5, "hi": 0.5, "mode": "relative"}]
@@ -211,3 +224,21 @@ def test_statistics():
     s = summarize(frame, ["b", "a"])
     assert list(s["sensitivity"]) == ["a", "b"] and s["sensitivity"]["a"]["error"] > 0.95
     assert s["failure"]["failures"] == int(np.sum(err >= 0.9))
+
+
+def test_sin_polynomial_within_two_ulp():
+    from numba import njit
+
+    from risefly.montecarlo.batched import _sin_poly
+
+    @njit
+    def apply(x, shift):
+        out = np.empty_like(x)
+        for i in range(x.size):
+            out[i] = _sin_poly(x[i], shift)
+        return out
+
+    x = np.concatenate([np.linspace(-10.0, 10.0, 200001), np.random.default_rng(0).uniform(-1e4, 1e4, 100000)])
+    for shift, ref in ((0, np.sin(x)), (1, np.cos(x))):
+        err = np.abs(apply(x, shift) - ref)
+        assert np.all(err <= 2.0 * np.spacing(np.abs(ref)) + 1e-300)

@@ -13,7 +13,8 @@ family, the same kernel the single-run engine inlines).
 Nothing is recorded per step: the kernel accumulates, per run, the sums of e, e^2, |e| over the
 steady-state window, u, u^2, max |u| and the quadratic index, from which :func:`finish_metrics`
 forms the metrics of :func:`risefly.metrics.compute_metrics` (RMS (7.2)-(7.3), standard deviation
-(7.4)-(7.5) with 1/n, steady-state error, MSE, J (4.7)-(4.8)). Memory is O(1) in the horizon.
+(7.4)-(7.5) with 1/n, steady-state error, MSE, J (4.7)-(4.8)). Per run, memory is O(1) in the
+horizon; the shared reference table is O(horizon), once per batch.
 
 The sampled-data semantics are those of :func:`risefly.engine.kernel.run_loop`: controller at
 t_k = k dt on y(t_k), zero-order hold, Euler or RK4 with substeps, actuator rate and saturation
@@ -29,8 +30,8 @@ from numba import njit
 from risefly.controllers.dispatch import FAST, controller_step
 from risefly.engine.kernel import _nl, _row, _row_at, _row_of, run_loop
 
-#: Runs per structure-of-arrays group (measured on the Osprey: 8 lanes beat 4 and 16; see the benchmark).
-LANES = 8
+#: Runs per structure-of-arrays group (measured on the Osprey: 64 lanes 0.36 ms/run, 32 0.47, 8 0.61, 4 0.66).
+LANES = 64
 
 # raw sums per run: S2e, S1e, Stail (m each), S2u, S1u, maxu (m each), J, samples, status, index
 RAW_FIXED = 4
@@ -39,6 +40,42 @@ RAW_FIXED = 4
 def raw_width(m: int) -> int:
     """Columns of the raw per-run output of :func:`run_batch`."""
     return 6 * m + RAW_FIXED
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _sin_poly(x, shift):
+    """sin(x) (shift 0) or cos(x) = sin(x + pi/2) (shift 1) without a libm call, so a loop of it vectorises.
+
+    x = k pi/2 + r with a three-part pi/2 (Cody-Waite), |r| <= pi/4; Taylor series of sin r to
+    r^17 and of cos r to r^18 (truncation < 1e-19 on |r| <= pi/4); the quadrant k mod 4 picks
+    +-sin r or +-cos r. Agrees with libm to about 1 ulp for |x| < 1e5 (every attitude angle); the
+    1e-12 agreement of whole runs with the single-run engine is tested.
+    """
+    k = np.rint(x * 0.6366197723675814)
+    r = ((x - k * 1.5707963267341256) - k * 6.077100506303966e-11) - k * 2.0222662487959506e-21
+    z = r * r
+    # Horner in z: sin r = r (1 - z/3! + z^2/5! - ... + z^8/17!), cos r = 1 - z/2! + ... - z^9/18!
+    ps = 1.0 / 355687428096000.0
+    ps = ps * z - 1.0 / 1307674368000.0
+    ps = ps * z + 1.0 / 6227020800.0
+    ps = ps * z - 1.0 / 39916800.0
+    ps = ps * z + 1.0 / 362880.0
+    ps = ps * z - 1.0 / 5040.0
+    ps = ps * z + 1.0 / 120.0
+    ps = ps * z - 1.0 / 6.0
+    s = r + r * z * ps
+    pc = -1.0 / 6402373705728000.0
+    pc = pc * z + 1.0 / 20922789888000.0
+    pc = pc * z - 1.0 / 87178291200.0
+    pc = pc * z + 1.0 / 479001600.0
+    pc = pc * z - 1.0 / 3628800.0
+    pc = pc * z + 1.0 / 40320.0
+    pc = pc * z - 1.0 / 720.0
+    pc = pc * z + 1.0 / 24.0
+    c = 1.0 - 0.5 * z + z * z * pc
+    q = (int(k) + shift) & 3
+    out = s if q == 0 else (c if q == 1 else (-s if q == 2 else -c))
+    return out
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
@@ -64,8 +101,12 @@ def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_
         o = nl_of[k]
         f = nl_fun[k]
         cf = nl_coef[k]
-        for ll in range(L):
-            dx[s, ll] += cf * _nl(f, xs[o, ll])
+        if f == 1 or f == 2:  # sin, cos: a polynomial the lane loop vectorises (libm's is a scalar call)
+            for ll in range(L):
+                dx[s, ll] += cf * _sin_poly(xs[o, ll], f - 1)
+        else:
+            for ll in range(L):
+                dx[s, ll] += cf * _nl(f, xs[o, ll])
     for ll in range(L):
         ddg[ll] = 0.0
     if gust_any:
@@ -100,19 +141,37 @@ def _robust_lanes(cp, cs, dt, e, u, L):
                 cs[1 + m + i, ll] = 0.0
                 cs[1 + 2 * m + i, ll] = 0.0
             cs[0, ll] = 1.0
+    all_sgn = True
+    for ll in range(L):
+        if cp[0, ll] != 0.0:
+            all_sgn = False
     for i in range(m):
-        for ll in range(L):
-            d = cp[2 + i, ll]
-            k = cp[2 + m + i, ll]
-            lam = cp[2 + 2 * m + i, ll]
-            beta = cp[2 + 3 * m + i, ll]
-            ei = e[i, ll]
-            integ = cs[1 + m + i, ll]
-            pi = cs[1 + 2 * m + i, ll]
-            u[i, ll] = -d * k * (ei - cs[1 + i, ll] + lam * integ) - d * pi
-            s = (1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)) if cp[0, ll] == 0.0 else np.tanh(cp[1, ll] * ei)
-            cs[1 + m + i, ll] = integ + dt * ei
-            cs[1 + 2 * m + i, ll] = pi + dt * beta * s
+        if all_sgn:  # no tanh call in the loop: it vectorises
+            for ll in range(L):
+                d = cp[2 + i, ll]
+                k = cp[2 + m + i, ll]
+                lam = cp[2 + 2 * m + i, ll]
+                beta = cp[2 + 3 * m + i, ll]
+                ei = e[i, ll]
+                integ = cs[1 + m + i, ll]
+                pi = cs[1 + 2 * m + i, ll]
+                u[i, ll] = -d * k * (ei - cs[1 + i, ll] + lam * integ) - d * pi
+                s = 1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)
+                cs[1 + m + i, ll] = integ + dt * ei
+                cs[1 + 2 * m + i, ll] = pi + dt * beta * s
+        else:
+            for ll in range(L):
+                d = cp[2 + i, ll]
+                k = cp[2 + m + i, ll]
+                lam = cp[2 + 2 * m + i, ll]
+                beta = cp[2 + 3 * m + i, ll]
+                ei = e[i, ll]
+                integ = cs[1 + m + i, ll]
+                pi = cs[1 + 2 * m + i, ll]
+                u[i, ll] = -d * k * (ei - cs[1 + i, ll] + lam * integ) - d * pi
+                s = (1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)) if cp[0, ll] == 0.0 else np.tanh(cp[1, ll] * ei)
+                cs[1 + m + i, ll] = integ + dt * ei
+                cs[1 + 2 * m + i, ll] = pi + dt * beta * s
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
