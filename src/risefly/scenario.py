@@ -31,6 +31,7 @@ from risefly.engine import SimOptions
 from risefly.errors import InputError
 from risefly.models import PLANTS, Plant, builtin_plant
 from risefly.models.plant import Gust
+from risefly.montecarlo.truth import apply_true_plant
 from risefly.reference import ReferenceModel, builtin_reference, first_order_reference, signals_from_specs
 from risefly.scenario_schema import validate_scenario
 from risefly.validation import as_vector
@@ -272,6 +273,7 @@ def build_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         divergence_bound=_number(data, "divergence_bound", 1e8),
     )
     controller = build_controller(data.get("controller", {}), plant)
+    plant = apply_true_plant(data.get("true_plant"), plant)  # the controller keeps the design model
     metrics = dict(data.get("metrics", {}))
     Q = as_vector(metrics.get("Q", 1.0), "metrics.Q", plant.p)
     R = as_vector(metrics.get("R", 1.0), "metrics.R", plant.m)

@@ -174,6 +174,10 @@ class ScenarioFile(Table):
     gust: GustTable | UnsetType = UNSET
     disturbance: DisturbanceTable | UnsetType = UNSET
     metrics: MetricsTable | UnsetType = UNSET
+    # read by risefly montecarlo, which checks their contents itself (risefly.montecarlo.uncertainty)
+    uncertainty: dict[str, Any] | UnsetType = UNSET
+    requirement: dict[str, Any] | UnsetType = UNSET
+    true_plant: dict[str, Any] | UnsetType = UNSET  # the plant flown when it differs from the design model
 
 
 def json_schema() -> dict[str, Any]:

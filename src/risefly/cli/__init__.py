@@ -32,6 +32,7 @@ COMMANDS: tuple[str, ...] = (
     "risefly.cli.schema",
     "risefly.preflight.cli",
     "risefly.export.cli",
+    "risefly.montecarlo.cli",
 )
 
 
