@@ -146,8 +146,10 @@ def test_cli_sweep_resumes_and_replays_worst_run(tmp_path, capsys):
     worst = Path(rob["worst_runs"][0])
     run = int(worst.stem.split("run")[-1])
     res = subprocess.run(
-        [sys.executable, "-m", "risefly.cli", "simulate", str(worst), "--json"], capture_output=True, text=True
-    )
+        [sys.executable, "-m", "risefly.cli", "simulate", str(worst), "--json", "--out", str(out / "replay")],
+        capture_output=True,
+        text=True,
+    )  # with --out the metrics come from the record, as single_run_metrics' do (streamed: equal to ~1e-15)
     assert res.returncode in (0, 1), res.stderr
     replay = json.loads(res.stdout)["metrics"]
     row = frame[frame["run"] == run].iloc[0]

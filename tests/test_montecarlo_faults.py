@@ -1,6 +1,7 @@
 """Sweeps that survive: a Dask cluster equals the local backend; killed workers and drivers lose nothing."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -134,7 +135,7 @@ def _small_disk():
     import resource
 
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead
-    resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))  # below one chunk file (about 100 kB)
 
 
 def test_full_disk_is_one_line_and_resumable(tmp_path, short_scenario):
@@ -159,7 +160,8 @@ def test_full_disk_is_one_line_and_resumable(tmp_path, short_scenario):
     ]
     res = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=_small_disk)
     assert res.returncode == 1, res.stderr
-    assert res.stderr.count("\n") == 1 and "cannot write" in res.stderr and "chunk-000000" in res.stderr
+    # which chunk meets the full disk first depends on the order the workers finish in
+    assert res.stderr.count("\n") == 1 and "cannot write" in res.stderr and re.search(r"chunk-\d{6}", res.stderr)
     assert not list((out / "robust").glob("chunk-*.parquet")) and not list((out / "robust").glob(".chunk-*"))
     res = subprocess.run(cmd, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from risefly.controllers.dispatch import kind_tag
+from risefly.engine.plant_arrays import plant_arrays
 from risefly.errors import InputError
 from risefly.montecarlo.batched import LANES, raw_width, reference_signals, reference_trajectory, run_batch
 from risefly.montecarlo.uncertainty import UncertaintyModel, check_requirements, parse_uncertainty
@@ -164,7 +165,7 @@ class Sweep:
         A = np.repeat(plant.A[None], R, axis=0)
         B = np.repeat(plant.B[None], R, axis=0)
         x0 = np.repeat(sc.x0[None], R, axis=0)
-        cp = plant.compiled()
+        cp = plant_arrays(plant)
         gpar = np.repeat(cp.gust_params[None], R, axis=0)
         eff = np.ones((R, self.m))
         bias = np.zeros((R, self.m))
@@ -249,7 +250,7 @@ class Sweep:
         else:
             dvec = np.zeros((R, self.n))
             dwin = np.array([0.0, 0.0, 0.0])
-        cp = sc.plant.compiled()
+        cp = plant_arrays(sc.plant)
         m = self.m
         if opt.limits is None:
             limits = (False, np.full(m, np.inf), np.full(m, np.inf))
