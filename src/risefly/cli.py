@@ -508,6 +508,9 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--out", help="directory for time series, metrics.json and figures")
     fl.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     fl.set_defaults(func=cmd_fly)
+    from risefly.rig.cli import add_parser as add_rig_parser
+
+    add_rig_parser(sub)
     return parser
 
 

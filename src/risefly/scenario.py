@@ -50,6 +50,7 @@ _TOP_KEYS = {
     "disturbance",
     "metrics",
     "divergence_bound",
+    "rig",  # read by risefly.rig.config
 }
 
 

@@ -1,0 +1,155 @@
+"""``risefly rig emulate | run | replay``: the command-line side of :mod:`risefly.rig`.
+
+Register with ``risefly.rig.cli.add_parser(subparsers)``; each subcommand's ``func`` is :func:`run`.
+Exit codes as the rest of the CLI: 0 clean, 1 a fault or signal at run time, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from risefly.errors import InputError
+
+
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "scenario", nargs="?", default="twin_rotor_rig", help="scenario with a [rig] table (default twin_rotor_rig)"
+    )
+    p.add_argument(
+        "--controller", help="robust, robust_optimal, robust_adaptive, nn_robust, ... (gains from the scenario)"
+    )
+    p.add_argument("--rate", type=float, help="loop rate [Hz] (overrides [rig] rate)")
+    p.add_argument("--gain", action="append", metavar="NAME=V[,V...]", help="gain override (repeatable)")
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``rig`` and its subcommands to the ``risefly`` parser's subparsers."""
+    rig = subparsers.add_parser("rig", help="run a controller on a real rig (or its emulator) in real time")
+    sub = rig.add_subparsers(dest="rig_command", required=True, parser_class=type(rig))
+    emu = sub.add_parser("emulate", help="serve the rig protocol from an emulated device (prints its address)")
+    _scenario_args(emu)
+    emu.add_argument("--udp", metavar="[HOST:]PORT", help="serve on a UDP port instead of a pseudo-terminal")
+    emu.add_argument("--fault", action="append", metavar="KIND[:k=v,...]",
+                     help="inject a fault (repeatable): off, stuck, garbage, corrupt, wrong, slow, delayed, "
+                          "intermittent, disconnect; keys at= (s after arming), for=, channel=, value=, p=, factor=")  # fmt: skip
+    emu.add_argument("--lockstep", action="store_true", help="wait for one command after each measurement")
+    emu.add_argument("--ideal", action="store_true", help="no sensor noise, quantisation or delay")
+    emu.add_argument("--record", metavar="PATH", help="write every command received (with its time) as JSON lines")
+    emu.add_argument("--duration", type=float, help="stop after this many seconds (default: until SIGTERM)")
+    emu.add_argument("--rt-priority", type=int, default=60, help="SCHED_FIFO priority (0: do not ask; default 60)")
+    run_p = sub.add_parser("run", help="close the loop on a rig: DISARMED -> ARMED -> safe stop")
+    _scenario_args(run_p)
+    run_p.add_argument("--connect", help="device path, pyserial URL or udp://host:port (overrides [rig] connect)")
+    run_p.add_argument("--duration", type=float, help="seconds once armed (overrides [rig] duration)")
+    run_p.add_argument("--log", help="crash-safe log file (converted to .parquet at the end)")
+    run_p.add_argument("--csv", action="store_true", help="also convert the log to CSV")
+    run_p.add_argument("--lockstep", action="store_true", help="answer each frame at once (device in lockstep mode)")
+    run_p.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority (0: do not ask; default 50)")
+    run_p.add_argument("--cpu", type=int, help="pin the loop to this CPU")
+    run_p.add_argument("--no-mlock", action="store_true", help="do not lock memory")
+    run_p.add_argument("--quiet", action="store_true", help="no live status line")
+    run_p.add_argument("--json", action="store_true", help="print one JSON object (metrics, timing) on stdout")
+    rep = sub.add_parser("replay", help="re-run the controller on a log's measurements; check the commands bit for bit")
+    rep.add_argument("log", help="a log written by risefly rig run --log")
+    rep.add_argument("--out", help="directory for the figures (tracking errors, inputs, latency histogram)")
+    rep.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    for p in (emu, run_p, rep):
+        p.set_defaults(func=run)
+    return rig
+
+
+def _load(args: argparse.Namespace) -> tuple[Any, Any]:
+    from risefly.cli import _overrides
+    from risefly.rig.config import load_rig
+
+    ov = _overrides(args)
+    if args.rate is not None:
+        ov["rig"] = {"rate": args.rate}
+    scen, rig = load_rig(args.scenario, ov)
+    if abs(scen.options.dt - rig.period) > 1e-12:
+        from risefly.scenario import deep_update
+
+        scen, rig = load_rig(args.scenario, deep_update(ov, {"dt": rig.period}))
+    return scen, rig
+
+
+def _print_summary(payload: dict[str, Any]) -> None:
+    m = payload.get("metrics", {})
+    tm = payload["timing"]
+    lines = [f"controller {payload['controller']} at {payload['rate']:g} Hz: {payload['reason']}"]
+    if m:
+        for key in ("rms_error", "std_error", "ss_error", "mse"):
+            lines.append(f"  {key:10s} " + "  ".join(f"{k} {v:.4g}" for k, v in m[key].items()))
+    lat = tm.get("latency_us", {})
+    if lat:
+        lines.append("  read->write us  " + "  ".join(f"{k} {v:.1f}" for k, v in lat.items()))
+    pe = tm.get("period_error_us", {})
+    if pe:
+        lines.append("  period error us " + "  ".join(f"{k} {v:.1f}" for k, v in pe.items()))
+    lines.append(
+        f"  ticks {tm['ticks']} missed {tm['missed']} on time {tm['on_time_share']:.4%} frames {tm['frames']} "
+        f"lost {tm['lost']} bad CRC {tm['bad_crc']} bad header {tm['bad_header']}"
+    )
+    print("\n".join(lines))
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from risefly.rig.log import convert, read_log
+    from risefly.rig.loop import RigLoop, realtime_setup, warn_latency_timer
+    from risefly.rig.replay import log_metrics
+    from risefly.rig.transport import open_link
+
+    scen, rig = _load(args)
+    url = args.connect or rig.connect
+    duration = args.duration if args.duration is not None else rig.duration
+    if duration <= 0:
+        raise InputError(f"--duration must be > 0, got {duration}")
+    link = open_link(url, rig.baud)
+    try:
+        warn_latency_timer(url)
+        for note in realtime_setup(args.rt_priority or None, args.cpu, not args.no_mlock):
+            sys.stderr.write(f"risefly rig: warning: {note}\n")
+        loop = RigLoop(scen, rig, link, args.log, lockstep=args.lockstep, status=not args.quiet)
+        res = loop.run(duration)
+    finally:
+        link.close()
+    payload: dict[str, Any] = {
+        "status": "ok" if res.code == 0 else "fault",
+        "reason": res.reason,
+        "controller": scen.controller.name,
+        "rate": rig.rate,
+        "timing": res.stats,
+    }
+    if args.log:
+        header, data = read_log(args.log)
+        try:
+            payload["metrics"] = log_metrics(header, data, scen)
+        except InputError:
+            pass  # never armed: nothing to measure
+        payload["log"] = {"path": args.log, "records": int(data.shape[0]), "parquet": str(convert(args.log))}
+        if args.csv:
+            payload["log"]["csv"] = str(convert(args.log, "csv"))
+    if args.json:
+        print(json.dumps(payload))
+    else:
+        _print_summary(payload)
+    if res.code:
+        sys.stderr.write(f"risefly: rig stopped: {res.reason}\n")
+    return res.code
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``risefly rig <subcommand>``; returns the exit code."""
+    if args.rig_command == "emulate":
+        from risefly.rig.emulator import main_emulate
+
+        scen, rig = _load(args)
+        return main_emulate(scen, rig, args)
+    if args.rig_command == "run":
+        return _cmd_run(args)
+    from risefly.rig.replay import main_replay
+
+    return main_replay(args)

@@ -1,0 +1,177 @@
+"""Crash-safe run log of ``risefly rig run``: fixed-size binary records, flushed from a thread.
+
+File layout: the 8 bytes ``RFRIGLG1``, a u32 header length, a JSON header (scenario data,
+controller, rate, channel names, column names), then records of ``8 * width`` bytes (float64,
+little-endian) appended in tick order. There is no footer and nothing is ever rewritten, so a
+kill at any moment leaves a file whose whole records read back: a torn last record is dropped.
+
+The loop writes each record into an in-memory ring; :class:`LogWriter`'s thread appends the new
+records to the file, then ``fsync``s, every ``flush_s`` (50 ms by default, at most 100 ms apart),
+outside the loop's read -> write path. A write error (a full disk) is kept and reported to the
+loop, which stops safely.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from risefly.errors import InputError
+
+MAGIC = b"RFRIGLG1"
+#: scalar columns of a record (y, y_m, u, u_cmd follow, one column per plant output / input)
+BASE_COLUMNS = (
+    "t_host_ns",  # CLOCK_MONOTONIC at the tick's wake-up, ns since the run started
+    "t_dev_us",  # device timestamp of the frame used (unwrapped), -1 if none yet
+    "seq",  # sequence number of that frame
+    "tick",  # tick index since the start (skipped ticks included)
+    "state",  # 0 DISARMED, 1 ARMED, 2 FAULT/stopping
+    "flags",  # bit 0 controller stepped, bit 1 catch-up step of a skipped tick, bit 2 new frame this tick
+    "t_ctrl",  # controller time [s] (0 at arming)
+    "missed",  # late ticks skipped so far
+    "bad",  # bad frames so far
+    "lost",  # lost frames so far
+    "latency_ns",  # read -> write of this tick
+    "period_err_ns",  # wake-up minus deadline
+)
+STATES = ("DISARMED", "ARMED", "FAULT")
+F_STEPPED, F_CATCHUP, F_NEW = 1, 2, 4
+
+
+def columns(outputs: tuple[str, ...], inputs: tuple[str, ...]) -> tuple[str, ...]:
+    """All column names of a log for these plant outputs and inputs."""
+    return (
+        BASE_COLUMNS
+        + tuple(f"y.{n}" for n in outputs)
+        + tuple(f"y_m.{n}" for n in outputs)
+        + tuple(f"u.{n}" for n in inputs)
+        + tuple(f"u_cmd.{n}" for n in inputs)
+    )
+
+
+class LogWriter:
+    """Ring buffer in memory plus a thread that appends it to ``path`` and fsyncs.
+
+    Parameters
+    ----------
+    path : str or Path
+    header : dict
+        JSON-ready metadata; ``columns`` is added.
+    width : int
+        float64 values per record.
+    capacity : int
+        Ring size in records (the thread must keep up within it).
+    flush_s : float
+        Flush period [s].
+    """
+
+    def __init__(self, path: str | Path, header: dict[str, Any], width: int, capacity: int = 1 << 15, flush_s=0.05):
+        self.path = Path(path)
+        self.width = width
+        self.ring = np.zeros((capacity, width))
+        self.capacity = capacity
+        self.head = 0  # records written into the ring by the loop (monotonic count)
+        self.flushed = 0  # records on disk and fsynced
+        self.error: str | None = None
+        self.flush_s = flush_s
+        try:
+            self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise InputError(f"cannot write the log {self.path}: {exc.strerror}") from None
+        blob = json.dumps(header).encode()
+        self._write(MAGIC + struct.pack("<I", len(blob)) + blob)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="rig-log", daemon=True)
+        self._thread.start()
+
+    def _write(self, data: bytes) -> None:
+        try:
+            view = memoryview(data)
+            while view:
+                n = os.write(self.fd, view)
+                view = view[n:]
+            os.fsync(self.fd)
+        except OSError as exc:
+            if self.error is None:
+                self.error = f"log {self.path}: {exc.strerror}"
+
+    def _flush_once(self) -> None:
+        head = self.head
+        if head - self.flushed > self.capacity:
+            self.error = self.error or f"log {self.path}: the writer fell more than {self.capacity} records behind"
+            return
+        if head == self.flushed or self.error:
+            return
+        idx = np.arange(self.flushed, head) % self.capacity
+        self._write(self.ring[idx].astype("<f8").tobytes())
+        self.flushed = head
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.flush_s):
+            self._flush_once()
+
+    def close(self) -> None:
+        """Flush what is left and close the file."""
+        self._stop.set()
+        self._thread.join()
+        self._flush_once()
+        os.close(self.fd)
+
+
+def read_log(path: str | Path) -> tuple[dict[str, Any], np.ndarray]:
+    """Read a log: its header and its whole records, shape (N, width); a torn tail is dropped.
+
+    Raises
+    ------
+    InputError
+        Not a risefly rig log, or its header is incomplete.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read the log {path}: {exc.strerror}") from None
+    if raw[:8] != MAGIC or len(raw) < 12:
+        raise InputError(f"{path} is not a risefly rig log (no {MAGIC.decode()} header)")
+    (n,) = struct.unpack_from("<I", raw, 8)
+    try:
+        header = json.loads(raw[12 : 12 + n])
+    except ValueError:
+        raise InputError(f"{path}: the log header is incomplete (killed while starting?)") from None
+    width = len(header["columns"])
+    body = raw[12 + n :]
+    count = len(body) // (8 * width)
+    data = np.frombuffer(body[: count * 8 * width], dtype="<f8").reshape(count, width).copy()
+    return header, data
+
+
+def to_frame(header: dict[str, Any], data: np.ndarray) -> Any:
+    """The log as a pandas DataFrame (integer columns as int64, state as its name)."""
+    import pandas as pd
+
+    df = pd.DataFrame(data, columns=header["columns"])
+    for c in ("t_host_ns", "t_dev_us", "seq", "tick", "flags", "missed", "bad", "lost", "latency_ns", "period_err_ns"):
+        df[c] = df[c].astype("int64")
+    df["state"] = pd.Categorical.from_codes(df["state"].astype(int), categories=list(STATES))
+    df.insert(0, "t", df["t_host_ns"] * 1e-9)  # seconds, for PlotJuggler's time axis
+    return df
+
+
+def convert(path: str | Path, fmt: str = "parquet") -> Path:
+    """Write the log beside itself as ``.parquet`` or ``.csv``; returns the new path."""
+    header, data = read_log(path)
+    df = to_frame(header, data)
+    out = Path(path).with_suffix(f".{fmt}")
+    if fmt == "parquet":
+        df.to_parquet(out, index=False)
+    elif fmt == "csv":
+        df.to_csv(out, index=False)
+    else:
+        raise InputError(f"unknown log format {fmt!r}: parquet or csv")
+    return out
