@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 from risefly.errors import InputError
@@ -123,7 +124,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         "rate": rig.rate,
         "timing": res.stats,
     }
-    if args.log:
+    if args.log and Path(args.log).is_file():
         header, data = read_log(args.log)
         try:
             payload["metrics"] = log_metrics(header, data, scen)

@@ -9,7 +9,7 @@ quantisation, a transport delay, a fan-like disturbance, bytes paced at the baud
 taken while the line is still busy replaces the unsent one: stale data is dropped as a UART
 would).
 
-Like a Quanser HIL board it keeps its own watchdog: once armed, no valid command for
+Like a Quanser HIL board it keeps its own watchdog: while armed, no valid command for
 ``device_watchdog`` seconds sends the motors to the safe command, latched (flag WATCHDOG) until a
 command with ARMED = 0 arrives. It timestamps every command it receives (CLOCK_MONOTONIC, shared
 with the host on one machine) and can write those timestamps, its own sends and its faults to a
@@ -372,8 +372,9 @@ class Emulator:
                     y[c] = self.stuck[c]
             if k == "wrong":
                 chans = [int(prm["channel"])] if "channel" in prm else range(len(y))
-                for c in chans:
-                    y[c] = prm.get("value", math.nan)
+                for c in chans:  # the value is physical: the device sends it in its own units
+                    ch = self.rig.measurements[c]
+                    y[c] = (prm.get("value", math.nan) - ch.offset) / ch.scale
             if k == "garbage":
                 raw = self.rng.integers(0, 256, P.frame_size(len(y)), dtype=np.uint8).tobytes()
                 self.rec.event(ev="meas", t=now_ns, seq=seq, fault="garbage", sent=True)
@@ -387,6 +388,8 @@ class Emulator:
         return raw
 
     def _check_disconnect(self, now_ns: int) -> bool:
+        if self.fd < 0:
+            return True
         for fault in self.faults:
             if fault.kind == "disconnect" and fault.active(self._t_fault(now_ns)):
                 self.rec.event(ev="disconnect", t=now_ns)
@@ -400,7 +403,7 @@ class Emulator:
         return False
 
     def _watchdog(self, now_ns: int) -> None:
-        if self.ever_armed and not self.tripped and now_ns - self.last_cmd_ns > self.rig.device_watchdog * 1e9:
+        if self.armed and now_ns - self.last_cmd_ns > self.rig.device_watchdog * 1e9:
             self.tripped, self.armed = True, False
             self.model.set_command(self.safe)
             self.rec.event(ev="watchdog", t=now_ns, last_cmd=self.last_cmd_ns, applied=list(self.safe))

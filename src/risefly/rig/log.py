@@ -27,7 +27,7 @@ from risefly.errors import InputError
 MAGIC = b"RFRIGLG1"
 #: scalar columns of a record (y, y_m, u, u_cmd follow, one column per plant output / input)
 BASE_COLUMNS = (
-    "t_host_ns",  # CLOCK_MONOTONIC at the tick's wake-up, ns since the run started
+    "t_host_ns",  # CLOCK_MONOTONIC at the tick's wake-up [ns] (the same clock as other processes')
     "t_dev_us",  # device timestamp of the frame used (unwrapped), -1 if none yet
     "seq",  # sequence number of that frame
     "tick",  # tick index since the start (skipped ticks included)
@@ -133,6 +133,8 @@ def read_log(path: str | Path) -> tuple[dict[str, Any], np.ndarray]:
         Not a risefly rig log, or its header is incomplete.
     """
     path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path} is not a log file")
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -159,7 +161,7 @@ def to_frame(header: dict[str, Any], data: np.ndarray) -> Any:
     for c in ("t_host_ns", "t_dev_us", "seq", "tick", "flags", "missed", "bad", "lost", "latency_ns", "period_err_ns"):
         df[c] = df[c].astype("int64")
     df["state"] = pd.Categorical.from_codes(df["state"].astype(int), categories=list(STATES))
-    df.insert(0, "t", df["t_host_ns"] * 1e-9)  # seconds, for PlotJuggler's time axis
+    df.insert(0, "t", (df["t_host_ns"] - df["t_host_ns"].iloc[0]) * 1e-9 if len(df) else 0.0)  # s, PlotJuggler
     return df
 
 

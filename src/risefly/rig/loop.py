@@ -234,6 +234,9 @@ class RigLoop:
                 state, reason, code = FAULT, why, 1
                 stop_at = now + int(rig.stop_hold * 1e9)
 
+        gc.collect()  # tens of ms with numba loaded: before the first deadline, not after
+        gc.freeze()
+        gc.disable()
         # wait for the device's stream, then align the ticks to it
         t_start = time.perf_counter_ns()
         hello = P.encode(P.COMMAND, 0, 0, self.safe_raw, 0)
@@ -244,6 +247,8 @@ class RigLoop:
                 if frames:
                     first_frame = frames[-1]
             if self._stop_signal or time.perf_counter_ns() - t_start > 3e9:
+                gc.enable()
+                gc.unfreeze()
                 for s, h in old.items():
                     signal.signal(s, h)
                 why = f"stopped by {self._stop_signal}" if self._stop_signal else "no valid frame within 3 s"
@@ -252,9 +257,6 @@ class RigLoop:
         deadline = t0 + int(rig.align * period) if not self.lockstep else t0
         pending = [first_frame]
         garbage_mark = dec.stats.garbage_bytes
-        gc.collect()
-        gc.freeze()
-        gc.disable()
         try:
             while True:
                 # ---- wait for the deadline: sleep, then spin
@@ -298,7 +300,7 @@ class RigLoop:
                     for i in range(m):
                         v = self.m_scale[i] * f.values[self.meas_pos[i]] + self.m_off[i]
                         y[i] = v
-                        if not (self.m_low[i] <= v <= self.m_high[i]):  # NaN fails this too
+                        if not (self.m_low[i] <= v <= self.m_high[i] and math.isfinite(v)):
                             ok = False
                             bad_i = i
                     if not ok:
@@ -372,9 +374,9 @@ class RigLoop:
                 t_write = time.perf_counter_ns()
                 cmd_seq += 1
                 latency = t_write - t_read
-                if frames:
+                if frames and len(lat) < 1 << 22:
                     lat.append(latency)
-                if not self.lockstep:
+                if not self.lockstep and len(perr) < 1 << 22:
                     perr.append(wake - deadline)
                 self._log(row, tick, wake, t0, t_dev, seq_used, state, flags, missed, dec, latency,
                           wake - deadline if not self.lockstep else 0, y, iy, iym, iu, iuc, u_out)  # fmt: skip
@@ -403,7 +405,7 @@ class RigLoop:
         if self.log is None:
             return
         st = dec.stats
-        row[0] = wake - t0
+        row[0] = wake  # CLOCK_MONOTONIC [ns] (perf_counter_ns on Linux): comparable with other processes
         row[1] = t_dev
         row[2] = seq
         row[3] = tick

@@ -20,6 +20,7 @@ a corrupted one is still found.
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 
@@ -39,6 +40,7 @@ FLAG_LOCKSTEP = 0x04  # the device waits for a command after each measurement
 FLAG_ARMED = 0x01  # the host asks the device to apply u (0: apply the safe command)
 
 _HEAD = struct.Struct("<2sBBBBII")
+_F32_MAX = 3.4028234663852886e38
 
 
 def _crc_table() -> tuple[int, ...]:
@@ -103,7 +105,10 @@ def encode(kind: int, seq: int, t_us: int, values: tuple[float, ...] | list[floa
     if not 0 <= n <= MAX_VALUES:
         raise ValueError(f"a frame carries 0..{MAX_VALUES} values, got {n}")
     body = _HEAD.pack(MAGIC, VERSION, kind, n, flags & 0xFF, seq & 0xFFFFFFFF, t_us & 0xFFFFFFFF)
-    body += struct.pack(f"<{n}f", *values)
+    try:
+        body += struct.pack(f"<{n}f", *values)
+    except OverflowError:  # beyond float32: +-inf, as a float32 conversion on a device gives
+        body += struct.pack(f"<{n}f", *(math.copysign(math.inf, v) if abs(v) > _F32_MAX else v for v in values))
     return body + struct.pack("<H", crc16_mcrf4xx(memoryview(body)[2:]))
 
 
