@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -108,12 +109,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else rig.duration
     if duration <= 0:
         raise InputError(f"--duration must be > 0, got {duration}")
+    log_path = args.log
+    if not log_path:  # metrics come from the log: keep a temporary one
+        import tempfile
+
+        fd, log_path = tempfile.mkstemp(suffix=".rflog", prefix="risefly-rig-")
+        os.close(fd)
     link = open_link(url, rig.baud)
     try:
         warn_latency_timer(url)
         for note in realtime_setup(args.rt_priority or None, args.cpu, not args.no_mlock):
             sys.stderr.write(f"risefly rig: warning: {note}\n")
-        loop = RigLoop(scen, rig, link, args.log, lockstep=args.lockstep, status=not args.quiet)
+        loop = RigLoop(scen, rig, link, log_path, lockstep=args.lockstep, status=not args.quiet)
         res = loop.run(duration)
     finally:
         link.close()
@@ -124,15 +131,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
         "rate": rig.rate,
         "timing": res.stats,
     }
-    if args.log and Path(args.log).is_file():
-        header, data = read_log(args.log)
+    if Path(log_path).is_file():
+        header, data = read_log(log_path)
         try:
             payload["metrics"] = log_metrics(header, data, scen)
         except InputError:
             pass  # never armed: nothing to measure
-        payload["log"] = {"path": args.log, "records": int(data.shape[0]), "parquet": str(convert(args.log))}
-        if args.csv:
-            payload["log"]["csv"] = str(convert(args.log, "csv"))
+        if args.log:
+            payload["log"] = {"path": args.log, "records": int(data.shape[0]), "parquet": str(convert(args.log))}
+            if args.csv:
+                payload["log"]["csv"] = str(convert(args.log, "csv"))
+        else:
+            os.unlink(log_path)
     if args.json:
         print(json.dumps(payload))
     else:

@@ -471,6 +471,10 @@ class Emulator:
         period_us = int(round(self.period * 1e6))
         steps = int(round(duration / self.period)) if math.isfinite(duration) else -1
         k = 0
+        while self._running and self.decoder.stats.frames == 0:  # the host says hello first
+            r, _, _ = select.select([self.fd], [], [], 0.1)
+            if r:
+                self._on_bytes(self._read(), time.monotonic_ns())
         while self._running and k != steps:
             now = time.monotonic_ns()
             t = k * self.period

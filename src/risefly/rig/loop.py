@@ -221,7 +221,7 @@ class RigLoop:
         state, reason, code = DISARMED, "", 0
         good = silent = garbage_mark = 0
         seq_used, t_dev = -1, -1
-        cmd_seq = 0
+        cmd_seq = 1  # 0 is the hello frame's (a repeated 0 is a duplicate to the device's decoder)
         tick = arm_tick = 0
         missed = 0
         stop_at: int | None = None
@@ -269,7 +269,7 @@ class RigLoop:
                     wake = time.perf_counter_ns()
                     late = (wake - deadline) // period
                 else:  # lockstep: answer each frame as it comes
-                    if not pending and not self.link.wait(rig.silent_ticks * self.dt):
+                    if not pending and not self.link.wait(max(rig.silent_ticks * self.dt, 1.0)):
                         silent = rig.silent_ticks - 1
                     wake = time.perf_counter_ns()
                     late = 0
@@ -360,7 +360,8 @@ class RigLoop:
                 if state != ARMED:
                     for i in range(m):
                         u_out[i] = self.safe_plant[i]
-                    self.u_cmd[:] = self.safe_plant
+                    if not flags & F_STEPPED:  # a stepped tick keeps the controller's command in the log
+                        self.u_cmd[:] = self.safe_plant
                 # ---- write
                 for i in range(m):
                     u_prev[i] = u_out[i]

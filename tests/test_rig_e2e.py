@@ -1,0 +1,79 @@
+"""End to end over a pseudo-terminal: the thesis' twin-rotor experiment run by ``risefly rig run``.
+
+The emulator (an ideal sensor: the comparison measures the loop, not the sensor model) is a separate
+process; the RMS tracking error of the 2 sin(0.4 pi t) deg/s references must come within 25 % of the
+simulated experiment with the same gains and sample time. Lockstep runs cover the four controllers of
+the thesis' experiments; one real-time 20 s run at 500 Hz covers the real-time claim.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+
+import pandas as pd
+import pytest
+from rig_util import CLI, Emulator, run_rig
+
+from risefly.engine import simulate
+from risefly.metrics import compute_metrics
+from risefly.rig.log import read_log
+from risefly.rig.replay import replay
+from risefly.scenario import load_scenario
+
+CONTROLLERS = ("robust", "robust_optimal", "robust_adaptive", "nn_robust")
+
+
+def simulated_rms(controller: str) -> float:
+    sc = load_scenario("twin_rotor_rig", {"controller": {"name": controller}})
+    rec = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
+    assert sc.options.dt == 0.002 and sc.options.horizon == 20.0
+    return math.sqrt(compute_metrics(rec).mse_mean)
+
+
+@pytest.mark.slow
+def test_lockstep_four_controllers_track_like_the_simulation(tmp_path):
+    # the four pairs run at once: lockstep is deterministic whatever the scheduling
+    emus, procs = [], []
+    for name in CONTROLLERS:
+        emu = Emulator("twin_rotor_rig", tmp_path, "--lockstep", "--ideal", "--controller", name)
+        emus.append(emu)
+        cmd = [*CLI, "run", "twin_rotor_rig", "--controller", name, "--connect", emu.address]
+        procs.append(subprocess.Popen([*cmd, "--lockstep", "--quiet", "--json"], stdout=subprocess.PIPE, text=True))
+    outs = [p.communicate(timeout=300)[0] for p in procs]
+    for emu in emus:
+        emu.stop()
+    for name, proc, out in zip(CONTROLLERS, procs, outs, strict=True):
+        assert proc.returncode == 0, out
+        res = json.loads(out)
+        rms = math.sqrt(res["metrics"]["mse_mean"])
+        sim = simulated_rms(name)
+        assert abs(rms - sim) <= 0.25 * sim, (name, rms, sim, res["metrics"]["rms_error"])
+        assert res["timing"]["ticks"] >= 10_000
+
+
+@pytest.mark.slow
+def test_realtime_500hz_20s_robust_tracks_and_replays(tmp_path):
+    emu = Emulator("twin_rotor_rig", tmp_path, "--ideal")
+    log = tmp_path / "rt.rflog"
+    try:
+        res = run_rig("twin_rotor_rig", emu.address, "--log", str(log), "--csv", "--json")
+    finally:
+        emu.stop()
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    rms = math.sqrt(out["metrics"]["mse_mean"])
+    sim = simulated_rms("robust")
+    assert abs(rms - sim) <= 0.25 * sim, (rms, sim, out["metrics"]["rms_error"], out["timing"])
+    assert out["timing"]["missed"] <= 50
+    # the log: replays bit for bit, and reads in pandas as Parquet and CSV
+    rep = replay(log)
+    assert rep["mismatches"] == 0 and rep["steps"] >= 10_000
+    assert rep["metrics"]["mse_mean"] == out["metrics"]["mse_mean"]
+    header, data = read_log(log)
+    pq = pd.read_parquet(out["log"]["parquet"])
+    csv = pd.read_csv(out["log"]["csv"])
+    assert len(pq) == len(csv) == data.shape[0]
+    assert (pq["u.main_motor"].to_numpy() == data[:, header["columns"].index("u.main_motor")]).all()
+    assert set(pq["state"].astype(str)) >= {"DISARMED", "ARMED"}
