@@ -13,8 +13,8 @@ import tty
 import pytest
 import serial
 import tomli_w
-from rig_util import CLI, Emulator, rig_scenario, run_rig
 
+from rig_util import CLI, Emulator, rig_scenario, run_rig
 from risefly.cli import main
 from risefly.errors import InputError
 from risefly.rig.config import load_rig, parse_rig
@@ -51,7 +51,9 @@ def test_wrong_channel_count(capsys, tmp_path):
     data = tomllib.loads(path.read_text())
     data["rig"]["measurements"].pop()
     path.write_text(tomli_w.dumps(data))
-    _one_line_exit_2(capsys, ["rig", "run", str(path), "--connect", "/dev/null"], "has 1 measurements but the plant has 2")
+    _one_line_exit_2(
+        capsys, ["rig", "run", str(path), "--connect", "/dev/null"], "has 1 measurements but the plant has 2"
+    )
 
 
 def test_safe_command_outside_limits(capsys, tmp_path):
@@ -95,7 +97,9 @@ def test_udp_port_in_use():
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
     try:
-        res = subprocess.run([*CLI, "emulate", "--udp", f"127.0.0.1:{port}"], capture_output=True, text=True, timeout=60)
+        res = subprocess.run(
+            [*CLI, "emulate", "--udp", f"127.0.0.1:{port}"], capture_output=True, text=True, timeout=60
+        )
     finally:
         sock.close()
     assert res.returncode == 2 and "cannot bind" in res.stderr and "Traceback" not in res.stderr

@@ -14,8 +14,8 @@ import subprocess
 
 import pandas as pd
 import pytest
-from rig_util import CLI, Emulator, run_rig
 
+from rig_util import CLI, Emulator, run_rig
 from risefly.engine import simulate
 from risefly.metrics import compute_metrics
 from risefly.rig.log import read_log

@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 import pytest
-from rig_util import Emulator, commands, first_safe_after, one_line_reason, rig_scenario, run_rig, start_rig, wait_armed
 
+from rig_util import Emulator, commands, first_safe_after, one_line_reason, rig_scenario, run_rig, start_rig, wait_armed
 from risefly.rig.log import read_log
 from risefly.rig.replay import replay
 

@@ -34,9 +34,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     emu = sub.add_parser("emulate", help="serve the rig protocol from an emulated device (prints its address)")
     _scenario_args(emu)
     emu.add_argument("--udp", metavar="[HOST:]PORT", help="serve on a UDP port instead of a pseudo-terminal")
-    emu.add_argument("--fault", action="append", metavar="KIND[:k=v,...]",
-                     help="inject a fault (repeatable): off, stuck, garbage, corrupt, wrong, slow, delayed, "
-                          "intermittent, disconnect; keys at= (s after arming), for=, channel=, value=, p=, factor=")  # fmt: skip
+    emu.add_argument(
+        "--fault",
+        action="append",
+        metavar="KIND[:k=v,...]",
+        help="inject a fault (repeatable): off, stuck, garbage, corrupt, wrong, slow, delayed, intermittent, "
+        "disconnect; keys at= (s after arming), for=, channel=, value=, p=, factor=",
+    )
     emu.add_argument("--lockstep", action="store_true", help="wait for one command after each measurement")
     emu.add_argument("--ideal", action="store_true", help="no sensor noise, quantisation or delay")
     emu.add_argument("--record", metavar="PATH", help="write every command received (with its time) as JSON lines")

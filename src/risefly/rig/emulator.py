@@ -30,6 +30,7 @@ import socket
 import sys
 import time
 import tty
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
@@ -38,7 +39,7 @@ from numba import njit
 from scipy.linalg import expm
 
 from risefly.errors import InputError
-from risefly.rig import protocol as P
+from risefly.rig import protocol as proto
 from risefly.rig.config import RigConfig
 
 FAULT_KINDS = ("off", "stuck", "garbage", "corrupt", "wrong", "slow", "delayed", "intermittent", "disconnect")
@@ -250,7 +251,7 @@ class Emulator:
         self.period = rig.period
         self.model = PlantModel(scenario, rig, self.period if lockstep else min(rig.emulator.substep, self.period))
         self.rec = Recorder(record)
-        self.decoder = P.Decoder(kind=P.COMMAND, n_values=len(rig.commands))
+        self.decoder = proto.Decoder(kind=proto.COMMAND, n_values=len(rig.commands))
         self.safe = tuple(c.safe for c in rig.commands)
         self.model.set_command(self.safe)
         self.fd = -1
@@ -265,7 +266,9 @@ class Emulator:
         self.stuck: list[float] | None = None
         self.rng = np.random.default_rng(rig.emulator.seed + 1)
         self._running = True
-        self._frame_bits = 10 * P.frame_size(len(rig.measurements))
+        self._extra_ns = 0
+        self.uart_dropped = 0  # samples replaced on a busy line
+        self._frame_bits = 10 * proto.frame_size(len(rig.measurements))
 
     # -- links --------------------------------------------------------------------------------
     def open_pty(self) -> str:
@@ -321,7 +324,7 @@ class Emulator:
         commands = 0
         for f in self.decoder.feed(data):
             commands += 1
-            armed = bool(f.flags & P.FLAG_ARMED)
+            armed = bool(f.flags & proto.FLAG_ARMED)
             if self.tripped and not armed:
                 self.tripped = False  # the host acknowledged: the latch clears
                 self.rec.event(ev="watchdog_clear", t=now_ns)
@@ -345,8 +348,8 @@ class Emulator:
         """The frame to send for this sample, with the active faults applied (None: nothing sent)."""
         y = self.model.sample()
         tf = self._t_fault(now_ns)
-        flags = (P.FLAG_DEVICE_ARMED if self.armed else 0) | (P.FLAG_WATCHDOG if self.tripped else 0)
-        flags |= P.FLAG_LOCKSTEP if self.lockstep else 0
+        flags = (proto.FLAG_DEVICE_ARMED if self.armed else 0) | (proto.FLAG_WATCHDOG if self.tripped else 0)
+        flags |= proto.FLAG_LOCKSTEP if self.lockstep else 0
         seq = self.seq
         self.seq += 1
         kinds = []
@@ -364,6 +367,8 @@ class Emulator:
             if k == "slow" and seq % int(prm.get("factor", 4)):
                 self.rec.event(ev="meas", t=now_ns, seq=seq, fault="slow", sent=False)
                 return None
+            if k == "delayed":
+                self._extra_ns = int(prm.get("by", 0.02) * 1e9)
             if k == "stuck":
                 if self.stuck is None:
                     self.stuck = list(y)
@@ -376,10 +381,10 @@ class Emulator:
                     ch = self.rig.measurements[c]
                     y[c] = (prm.get("value", math.nan) - ch.offset) / ch.scale
             if k == "garbage":
-                raw = self.rng.integers(0, 256, P.frame_size(len(y)), dtype=np.uint8).tobytes()
+                raw = self.rng.integers(0, 256, proto.frame_size(len(y)), dtype=np.uint8).tobytes()
                 self.rec.event(ev="meas", t=now_ns, seq=seq, fault="garbage", sent=True)
-                return raw.replace(P.MAGIC, b"\x00\x00")
-        raw = P.encode(P.MEASUREMENT, seq, t_dev_us, y, flags)
+                return raw.replace(proto.MAGIC, b"\x00\x00")
+        raw = proto.encode(proto.MEASUREMENT, seq, t_dev_us, y, flags)
         if "corrupt" in kinds:
             buf = bytearray(raw)
             buf[2 + int(self.rng.integers(len(buf) - 2))] ^= 1 << int(self.rng.integers(8))
@@ -420,7 +425,10 @@ class Emulator:
         try:
             (self._serve_lockstep if self.lockstep else self._serve_realtime)(duration)
         finally:
-            self.rec.event(ev="end", t=time.monotonic_ns(), watchdog=self.tripped, applied=self.model.u.tolist())
+            self.rec.event(
+                ev="end", t=time.monotonic_ns(), watchdog=self.tripped, applied=self.model.u.tolist(),
+                uart_dropped=self.uart_dropped,
+            )  # fmt: skip
             self.rec.close()
 
     def _serve_realtime(self, duration: float) -> None:
@@ -430,12 +438,11 @@ class Emulator:
         t0 = time.monotonic_ns()
         end = t0 + duration * 1e9
         next_sample = t0
-        line_free = t0
-        pending: tuple[int, bytes] | None = None  # (write time, frame)
-        dropped = 0
+        line_free = t0  # when the line has sent the last queued frame
+        queue: deque[tuple[int, bytes]] = deque()  # (time its last byte arrives, frame)
         while self._running and time.monotonic_ns() < end:
             now = time.monotonic_ns()
-            wake = next_sample if pending is None else min(next_sample, pending[0])
+            wake = min(next_sample, queue[0][0]) if queue else next_sample
             if self.fd >= 0:
                 r, _, _ = select.select([self.fd], [], [], max(wake - now, 0) * 1e-9)
                 now = time.monotonic_ns()
@@ -451,21 +458,26 @@ class Emulator:
                 t = (next_sample - t0) * 1e-9
                 self.model.advance_to(t)
                 self.model.update_fan(t, self.period)
+                self._extra_ns = 0
                 frame = self._measurement(now, (next_sample - t0) // 1000)
                 if self._check_disconnect(now):
                     frame = None
+                    queue.clear()
                 if frame is not None:
-                    if pending is not None:
-                        dropped += 1  # the line is still busy with an older sample: drop it
-                    start = max(next_sample + delay_ns, line_free)
-                    pending = (start + tx_ns, frame)
+                    ready = next_sample + delay_ns + self._extra_ns
+                    if queue and queue[-1][0] - tx_ns > ready:
+                        # the older sample has not started on the line yet: it is stale, this one replaces it
+                        start = queue.pop()[0] - tx_ns
+                        self.uart_dropped += 1
+                    else:
+                        start = max(ready, line_free)
+                    line_free = start + tx_ns
+                    queue.append((line_free, frame))
                 next_sample += period_ns
                 if now - next_sample > 10 * period_ns:  # the emulator itself fell behind: resynchronise
                     next_sample = now + period_ns
-            if pending is not None and now >= pending[0]:
-                self._write(pending[1])
-                line_free = pending[0]
-                pending = None
+            while queue and now >= queue[0][0]:
+                self._write(queue.popleft()[1])
 
     def _serve_lockstep(self, duration: float) -> None:
         period_us = int(round(self.period * 1e6))

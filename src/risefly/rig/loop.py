@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from risefly.rig import protocol as P
+from risefly.rig import protocol as proto
 from risefly.rig.config import RigConfig
 from risefly.rig.log import F_CATCHUP, F_NEW, F_STEPPED, LogWriter, columns
 from risefly.rig.transport import Link
@@ -176,6 +176,7 @@ class RigLoop:
         self.xm = self.reference.x_m0.copy()
         steps = int(math.ceil(horizon_s / self.dt)) + 2
         self.um = np.ascontiguousarray(self.reference.sample_inputs(np.arange(steps) * self.dt))
+        self.um_rows = list(self.um)  # row views made once, not in the loop
         self.k_ctrl = 0
         self.refbuf = np.zeros(3 * n) if self.reads_ref else np.empty(0)
         self.xv = np.zeros(self.scen.plant.n)
@@ -184,10 +185,11 @@ class RigLoop:
         """One controller sample at t = k dt (fills u_cmd, u_app, y_m)."""
         from risefly.fdm.sample import flight_sample
 
-        k = min(self.k_ctrl, self.um.shape[0] - 1)
+        rows = self.um_rows
+        k = min(self.k_ctrl, len(rows) - 1)
         flight_sample(
-            self.tag, self.params, self.state, k * self.dt, self.dt, y, self.xm, self.um[k],
-            self.um[k - 1] if k else self.um[0], self.Am, self.Bm, self.C, self.Ad, self.Bd,
+            self.tag, self.params, self.state, k * self.dt, self.dt, y, self.xm, rows[k],
+            rows[k - 1] if k else rows[0], self.Am, self.Bm, self.C, self.Ad, self.Bd,
             self.refbuf, self.refbuf, self.limits, self.anti_windup, self.u_cmd, self.u_sat, self.ym,
             self.e, self.scratch,
         )  # fmt: skip
@@ -212,8 +214,8 @@ class RigLoop:
         wire_u = list(self.safe_raw)
         row = np.zeros(self.width)
         iy, iym, iu, iuc = 12, 12 + m, 12 + 2 * m, 12 + 3 * m
-        dec = P.Decoder(kind=P.MEASUREMENT, n_values=len(rig.measurements))
-        fsize = P.frame_size(len(rig.measurements))
+        dec = proto.Decoder(kind=proto.MEASUREMENT, n_values=len(rig.measurements))
+        fsize = proto.frame_size(len(rig.measurements))
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         period = int(round(self.dt * 1e9))
         lat: list[int] = []
@@ -226,7 +228,7 @@ class RigLoop:
         missed = 0
         stop_at: int | None = None
         last_status = 0
-        first_frame: P.Frame | None = None
+        first_frame: proto.Frame | None = None
 
         def fault(why: str, now: int) -> None:
             nonlocal state, reason, code, stop_at
@@ -239,7 +241,7 @@ class RigLoop:
         gc.disable()
         # wait for the device's stream, then align the ticks to it
         t_start = time.perf_counter_ns()
-        hello = P.encode(P.COMMAND, 0, 0, self.safe_raw, 0)
+        hello = proto.encode(proto.COMMAND, 0, 0, self.safe_raw, 0)
         while first_frame is None:
             self.link.write(hello)  # a UDP device learns the host's address from it
             if self.link.wait(0.1):
@@ -315,7 +317,7 @@ class RigLoop:
                         good = 0
                     elif state == DISARMED:
                         good += len(frames)
-                    if state == ARMED and f.flags & P.FLAG_WATCHDOG:
+                    if state == ARMED and f.flags & proto.FLAG_WATCHDOG:
                         fault("the device's watchdog fired (commands arrived too late): outputs at safe", wake)
                 else:
                     silent += 1
@@ -367,7 +369,9 @@ class RigLoop:
                     u_prev[i] = u_out[i]
                     j = self.cmd_pos[i]
                     wire_u[j] = (u_out[i] - self.c_off[j]) / self.c_scale[j]
-                frame = P.encode(P.COMMAND, cmd_seq, (wake - t0) // 1000, wire_u, P.FLAG_ARMED if state == ARMED else 0)
+                frame = proto.encode(
+                    proto.COMMAND, cmd_seq, (wake - t0) // 1000, wire_u, proto.FLAG_ARMED if state == ARMED else 0
+                )
                 try:
                     self.link.write(frame)
                 except ConnectionError as exc:
@@ -447,7 +451,9 @@ class RigLoop:
                 "max": float(a.max())
             }
 
-        on_time = float(np.mean(np.abs(np.asarray(perr)) < 0.1 * self.dt * 1e9)) if perr else math.nan
+        # on time: woke within 10 % of a period of its deadline; a skipped tick is late
+        n_on = int(np.sum(np.abs(np.asarray(perr)) < 0.1 * self.dt * 1e9)) if perr else 0
+        on_time = n_on / (len(perr) + missed) if perr else math.nan
         st = dec.stats
         return {
             "ticks": tick + 1,

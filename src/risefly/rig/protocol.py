@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
+from typing import NamedTuple
 
 MAGIC = b"\xa5\x5a"
 VERSION = 1
@@ -112,9 +113,8 @@ def encode(kind: int, seq: int, t_us: int, values: tuple[float, ...] | list[floa
     return body + struct.pack("<H", crc16_mcrf4xx(memoryview(body)[2:]))
 
 
-@dataclass(frozen=True)
-class Frame:
-    """One decoded frame.
+class Frame(NamedTuple):
+    """One decoded frame (a named tuple: cheap to build in the loop).
 
     Attributes
     ----------
