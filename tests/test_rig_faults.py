@@ -48,7 +48,13 @@ def _check_log(log):
 
 
 def _sent(events, kind):
-    return [e for e in events if e["ev"] == "meas" and kind in e["fault"].split(",") and e["sent"]]
+    """Frames sent with fault ``kind``, each with ``t`` replaced by the time its write returned."""
+    tx = {e["seq"]: e["t"] for e in events if e["ev"] == "tx"}
+    return [
+        dict(e, t=tx[e["seq"]])
+        for e in events
+        if e["ev"] == "meas" and kind in e["fault"].split(",") and e["sent"] and e["seq"] in tx
+    ]
 
 
 @pytest.mark.parametrize(
@@ -72,14 +78,11 @@ def test_bad_measurement_safe_within_one_period(scen, tmp_path, fault, words):
 def test_silent_link_safe_within_k_plus_one_periods(scen, tmp_path):
     res, events, log = _fault_run(scen, tmp_path, "off:at=0.3")
     assert res.returncode == 1 and "link silent" in one_line_reason(res.stderr)
-    last = max(e["t"] for e in events if e["ev"] == "meas" and e["sent"] and e["t"] < _off_start(events))
+    first_off = min(e["seq"] for e in events if e["ev"] == "meas" and e["fault"] == "off")
+    (last,) = [e["t"] for e in events if e["ev"] == "tx" and e["seq"] == first_off - 1]  # the last frame written
     safe = first_safe_after(events, last)
     assert safe["t"] - last <= (K + 1) * T_NS, (safe["t"] - last) / 1e6
     _check_log(log)
-
-
-def _off_start(events):
-    return min(e["t"] for e in events if e["ev"] == "meas" and e["fault"] == "off")
 
 
 def test_bad_frames_in_a_row_safe_within_one_period(scen, tmp_path):

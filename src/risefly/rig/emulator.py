@@ -439,7 +439,7 @@ class Emulator:
         end = t0 + duration * 1e9
         next_sample = t0
         line_free = t0  # when the line has sent the last queued frame
-        queue: deque[tuple[int, bytes]] = deque()  # (time its last byte arrives, frame)
+        queue: deque[tuple[int, bytes, int]] = deque()  # (time its last byte arrives, frame, seq)
         while self._running and time.monotonic_ns() < end:
             now = time.monotonic_ns()
             wake = min(next_sample, queue[0][0]) if queue else next_sample
@@ -472,12 +472,14 @@ class Emulator:
                     else:
                         start = max(ready, line_free)
                     line_free = start + tx_ns
-                    queue.append((line_free, frame))
+                    queue.append((line_free, frame, self.seq - 1))
                 next_sample += period_ns
                 if now - next_sample > 10 * period_ns:  # the emulator itself fell behind: resynchronise
                     next_sample = now + period_ns
             while queue and now >= queue[0][0]:
-                self._write(queue.popleft()[1])
+                _, frame, seq = queue.popleft()
+                self._write(frame)
+                self.rec.event(ev="tx", t=time.monotonic_ns(), seq=seq)  # detectable from here on
 
     def _serve_lockstep(self, duration: float) -> None:
         period_us = int(round(self.period * 1e6))
@@ -496,6 +498,7 @@ class Emulator:
             frame = self._measurement(now, k * period_us)
             if frame is not None:
                 self._write(frame)
+                self.rec.event(ev="tx", t=time.monotonic_ns(), seq=self.seq - 1)
             # wait for one command; the watchdog counts real time here
             got = 0
             while self._running and not got:
