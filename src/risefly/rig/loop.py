@@ -30,6 +30,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -216,7 +217,8 @@ class RigLoop:
         iy, iym, iu, iuc = 12, 12 + m, 12 + 2 * m, 12 + 3 * m
         dec = proto.Decoder(kind=proto.MEASUREMENT, n_values=len(rig.measurements))
         fsize = proto.frame_size(len(rig.measurements))
-        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        main = threading.current_thread() is threading.main_thread()  # handlers only work there
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
         period = int(round(self.dt * 1e9))
         lat: list[int] = []
         perr: list[int] = []

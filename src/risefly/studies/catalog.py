@@ -78,7 +78,7 @@ class Study:
             return 5 * len(self.controllers)
         if self.kind == "sweep":
             return len(self.cases)
-        if self.kind == "compare":
+        if self.kind in ("compare", "emulated_rig"):
             return len(self.controllers)
         if self.kind == "robustness":
             return self.draws_for(quick) * len(self.controllers)

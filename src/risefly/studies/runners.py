@@ -311,6 +311,15 @@ def run_study(
     elif study.kind == "limits":
         result.tables = _limits_tables(study, catalog)
         result.description = "The limits risefly applies in its limits mode (`--limits`), beside the thesis' tables."
+    elif study.kind == "emulated_rig":  # the rig path end to end: emulator process, pty, loop, log
+        from risefly.rig.experiment import emulated_rig_tables
+
+        result.tables, ctx.failures = emulated_rig_tables(study, catalog, quick)
+        ctx.simulations += len(study.controllers)
+        result.description = _describe(ctx.scenario(), study.overrides) + (
+            " Run by `risefly rig run` against `risefly rig emulate` over a pseudo-terminal, in lockstep, with the"
+            " emulator's sensor noise, quantisation and delay: an EMULATED rig, not hardware."
+        )
     elif study.kind == "sign_functions":
         data["tanh_gain"] = study.tanh_gain
         result.description = f"Sgn(e) of (3.17) and tanh({study.tanh_gain:g} e), used on the rig (Sec. 3.5)."
