@@ -72,10 +72,12 @@ class Emulator:
         return out
 
 
-def run_rig(scenario: Path | str, address: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+def run_rig(
+    scenario: Path | str, address: str, *args: str, timeout: float = 120, quiet: bool = True
+) -> subprocess.CompletedProcess:
     """``risefly rig run`` to completion."""
     return subprocess.run(
-        [*CLI, "run", str(scenario), "--connect", address, "--quiet", *args],
+        [*CLI, "run", str(scenario), "--connect", address, *(["--quiet"] if quiet else []), *args],
         capture_output=True,
         text=True,
         timeout=timeout,

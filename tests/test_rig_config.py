@@ -110,11 +110,12 @@ def test_udp_transport_runs(tmp_path):
     scen = rig_scenario(tmp_path, rate=200.0, arm_after=20)
     emu = Emulator(scen, tmp_path, "--udp", "127.0.0.1:0")
     try:
-        res = run_rig(scen, emu.address, "--duration", "0.5", "--json")
+        res = run_rig(scen, emu.address, "--duration", "1", "--json", quiet=False)
     finally:
         events = emu.stop()
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["status"] == "ok" and out["timing"]["frames"] > 100
-    assert sum(1 for e in events if e["ev"] == "cmd" and e["armed"]) >= 0.5 * 200 - 5
+    assert sum(1 for e in events if e["ev"] == "cmd" and e["armed"]) >= 200 - 5
+    assert "rig: ARMED" in res.stderr and "p99 read->write=" in res.stderr  # the live status line
     assert sys.executable  # the subprocesses ran this interpreter

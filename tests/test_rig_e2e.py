@@ -16,6 +16,7 @@ import pandas as pd
 import pytest
 
 from rig_util import CLI, Emulator, run_rig
+from risefly.cli import main
 from risefly.engine import simulate
 from risefly.metrics import compute_metrics
 from risefly.rig.log import read_log
@@ -77,3 +78,6 @@ def test_realtime_500hz_20s_robust_tracks_and_replays(tmp_path):
     assert len(pq) == len(csv) == data.shape[0]
     assert (pq["u.main_motor"].to_numpy() == data[:, header["columns"].index("u.main_motor")]).all()
     assert set(pq["state"].astype(str)) >= {"DISARMED", "ARMED"}
+    figs = tmp_path / "figs"
+    assert main(["rig", "replay", str(log), "--out", str(figs)]) == 0
+    assert {p.name for p in figs.iterdir()} >= {"error.png", "input.png", "latency.png"}

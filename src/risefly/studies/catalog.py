@@ -16,7 +16,7 @@ from typing import Any
 from risefly.errors import InputError
 
 #: What a study can be (see the header of ``thesis_studies.toml``).
-KINDS = ("run", "initial_states", "sweep", "compare", "sign_functions", "robustness", "limits")
+KINDS = ("run", "initial_states", "sweep", "compare", "sign_functions", "robustness", "limits", "emulated_rig")
 
 #: Figure types the report can draw.
 PLOTS = (
