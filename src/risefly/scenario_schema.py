@@ -178,6 +178,7 @@ class ScenarioFile(Table):
     uncertainty: dict[str, Any] | UnsetType = UNSET
     requirement: dict[str, Any] | UnsetType = UNSET
     true_plant: dict[str, Any] | UnsetType = UNSET  # the plant flown when it differs from the design model
+    rig: dict[str, Any] | UnsetType = UNSET  # risefly rig; its fields are checked by risefly.rig.config
 
 
 def json_schema() -> dict[str, Any]:

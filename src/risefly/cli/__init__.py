@@ -33,6 +33,7 @@ COMMANDS: tuple[str, ...] = (
     "risefly.preflight.cli",
     "risefly.export.cli",
     "risefly.montecarlo.cli",
+    "risefly.rig.cli",
 )
 
 

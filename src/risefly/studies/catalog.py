@@ -16,7 +16,7 @@ from typing import Any
 from risefly.errors import InputError
 
 #: What a study can be (see the header of ``thesis_studies.toml``).
-KINDS = ("run", "initial_states", "sweep", "compare", "sign_functions", "robustness", "limits", "sampling")
+KINDS = ("run", "initial_states", "sweep", "compare", "sign_functions", "robustness", "limits", "sampling", "emulated_rig")
 
 #: Figure types the report can draw.
 PLOTS = (
@@ -79,7 +79,7 @@ class Study:
             return 5 * len(self.controllers)
         if self.kind == "sweep":
             return len(self.cases)
-        if self.kind == "compare":
+        if self.kind in ("compare", "emulated_rig"):
             return len(self.controllers)
         if self.kind == "robustness":
             return self.draws_for(quick) * len(self.controllers)
