@@ -68,7 +68,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def _load(args: argparse.Namespace) -> tuple[Any, Any]:
-    from risefly.cli import _overrides
+    from risefly.cli.common import overrides as _overrides
     from risefly.rig.config import load_rig
 
     ov = _overrides(args)

@@ -118,7 +118,7 @@ class RigLoop:
         spin_s: float = 3e-4,
     ) -> None:
         from risefly.controllers.dispatch import kind_tag
-        from risefly.controllers.robust import RobustController
+        from risefly.fdm.sample import anti_windup_fields
 
         self.scen, self.rig, self.link = scenario, rig, link
         self.lockstep, self.status = lockstep, status
@@ -139,7 +139,8 @@ class RigLoop:
         self.C = np.ascontiguousarray(plant.C)
         self.reference = ref
         self.reads_ref = bool(ctrl.reads & {"x_m", "x"})
-        self.anti_windup = isinstance(ctrl, RobustController)
+        self.anti_windup = anti_windup_fields(ctrl)  # by field name, as in flight (fdm.sample)
+        self.saved = np.zeros(2 * ctrl.m)
         cmds = [rig.commands[j] for j in self.cmd_pos]
         meas = [rig.measurements[j] for j in self.meas_pos]
         self.limits = np.array([c.high for c in cmds])
@@ -192,7 +193,7 @@ class RigLoop:
             self.tag, self.params, self.state, k * self.dt, self.dt, y, self.xm, rows[k],
             rows[k - 1] if k else rows[0], self.Am, self.Bm, self.C, self.Ad, self.Bd,
             self.refbuf, self.refbuf, self.limits, self.anti_windup, self.u_cmd, self.u_sat, self.ym,
-            self.e, self.scratch,
+            self.e, self.scratch, self.saved,
         )  # fmt: skip
         self.k_ctrl += 1
 
@@ -318,7 +319,8 @@ class RigLoop:
                             )
                         good = 0
                     elif state == DISARMED:
-                        good += len(frames)
+                        good += 1  # ticks with a fresh valid frame: a burst of buffered frames is one
+
                     if state == ARMED and f.flags & proto.FLAG_WATCHDOG:
                         fault("the device's watchdog fired (commands arrived too late): outputs at safe", wake)
                 else:

@@ -16,7 +16,17 @@ from typing import Any
 from risefly.errors import InputError
 
 #: What a study can be (see the header of ``thesis_studies.toml``).
-KINDS = ("run", "initial_states", "sweep", "compare", "sign_functions", "robustness", "limits", "sampling", "emulated_rig")
+KINDS = (
+    "run",
+    "initial_states",
+    "sweep",
+    "compare",
+    "sign_functions",
+    "robustness",
+    "limits",
+    "sampling",
+    "emulated_rig",
+)
 
 #: Figure types the report can draw.
 PLOTS = (
