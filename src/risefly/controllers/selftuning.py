@@ -42,7 +42,7 @@ import numpy as np
 from risefly.controllers.layout import Field
 from risefly.controllers.robust import PARAMS as ROBUST_PARAMS
 from risefly.controllers.robust import STATE as ROBUST_STATE
-from risefly.controllers.robust import RobustController, sign_of
+from risefly.controllers.robust import RobustController
 from risefly.errors import InputError
 from risefly.jit import kernel
 from risefly.validation import positive_scalar
@@ -91,7 +91,11 @@ def selftuning_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (d
         ei = e[i]
         u[i] = -d * k * (ei - state[S.e0 + i] + lam * state[S.int_e + i]) - d * state[S.Pi + i]
         state[S.int_e + i] += dt * ei
-        state[S.Pi + i] += dt * beta * sign_of(mode, kt, ei)
+        if mode == 0.0:  # Sgn(e) of (3.17), branch-free; tanh(k e) of Sec. 3.5 otherwise
+            s = 1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)
+        else:
+            s = np.tanh(kt * ei)
+        state[S.Pi + i] += dt * beta * s
         r_raw = (ei - state[S.e_prev + i]) / dt + lam * ei  # r = e' + Lambda e, backward difference
         r = state[S.r_f + i] + a * (r_raw - state[S.r_f + i])  # low-pass: removes the Sgn chatter
         state[S.r_f + i] = r
