@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import subprocess
+import sys
 
 import pandas as pd
 import pytest
@@ -81,3 +82,19 @@ def test_realtime_500hz_20s_robust_tracks_and_replays(tmp_path):
     figs = tmp_path / "figs"
     assert main(["rig", "replay", str(log), "--out", str(figs)]) == 0
     assert {p.name for p in figs.iterdir()} >= {"error.png", "input.png", "latency.png"}
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_the_emulated_rig_study_stops_reproduce(tmp_path):
+    """The rig loop owns SIGINT while it runs; inside `risefly reproduce` a Ctrl-C must still stop the report."""
+    import signal
+    import time
+
+    out = tmp_path / "report"
+    cmd = [sys.executable, "-m", "risefly.cli", "reproduce", "--out", str(out), "--only", "7.2-emulated-rig"]
+    proc = subprocess.Popen([*cmd, "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # inside the study's lockstep rig runs (20 s of rig time per controller)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert not out.exists() and (tmp_path / "report.incomplete").exists()

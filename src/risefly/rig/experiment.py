@@ -48,9 +48,12 @@ def emulated_rig_run(controller: dict[str, Any], scenario: str = "twin_rotor_rig
             raise RiseflyError(f"the rig emulator did not start: {emu.stderr.read().strip() if emu.stderr else ''}")
         link = open_link(address, rig.baud)
         try:
-            res = RigLoop(scen, rig, link, log, lockstep=True, status=False).run(duration)
+            loop = RigLoop(scen, rig, link, log, lockstep=True, status=False)
+            res = loop.run(duration)
         finally:
             link.close()
+        if loop.stopped_by == "SIGINT":  # the loop had the user's Ctrl-C: it stops the whole reproduce, too
+            raise KeyboardInterrupt
         if res.code:
             raise RiseflyError(f"emulated rig run of {name} stopped: {res.reason}")
         header, data = read_log(log)

@@ -198,6 +198,11 @@ class RigLoop:
         self.k_ctrl += 1
 
     # -- the loop -----------------------------------------------------------------------------------
+    @property
+    def stopped_by(self) -> str | None:
+        """The signal that stopped the last run ("SIGINT", "SIGTERM"), or None."""
+        return self._stop_signal or None
+
     def _on_signal(self, signum: int, _frame: Any) -> None:
         self._stop_signal = signal.Signals(signum).name
 
