@@ -95,3 +95,11 @@ def test_scenario_file_that_is_not_utf8_is_one_line(tmp_path, capsys):
     assert main(["simulate", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not valid UTF-8" in err
+
+
+def test_record_every_below_one_is_one_line(capsys):
+    from risefly.cli import main
+
+    assert main(["simulate", "twin_rotor", "--horizon", "1", "--record-every", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--record-every must be a positive integer" in err and "Traceback" not in err
