@@ -302,11 +302,6 @@ def test_report_renders_in_headless_chromium(quick_report, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="open bug: on a fresh install (cold compilation caches) a SIGINT 6 s into the run is swallowed and the "
-    "report completes with exit 0; warm it passes. Cause not found yet (see the closing note of this release).",
-    strict=False,
-)
 def test_ctrl_c_on_the_real_command(tmp_path):
     """SIGINT to a running `risefly reproduce`, as a user's Ctrl-C: exit 130, no report presented as complete."""
     import signal

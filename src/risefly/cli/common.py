@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
+from risefly import interrupt
 from risefly.errors import InputError, RiseflyError
 
 
@@ -28,7 +29,8 @@ class Parser(argparse.ArgumentParser):
 def run_command(func: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
     """Run a subcommand; turn risefly's errors into one stderr line and their exit code."""
     try:
-        return int(func(args))
+        with interrupt.catching():
+            return int(func(args))
     except RiseflyError as exc:
         sys.stderr.write(f"risefly: error: {exc}\n")
         return exc.exit_code

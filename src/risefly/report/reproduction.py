@@ -16,9 +16,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from functools import partial
 from pathlib import Path
 from typing import Any, TextIO
 
+from risefly import interrupt
 from risefly.errors import InputError, RiseflyError
 from risefly.report.figures import draw_figures
 from risefly.report.html import write_report
@@ -79,6 +81,12 @@ def _progress(total: int, desc: str, enabled: bool, stream: TextIO):
     return tqdm(total=total, desc=f"{desc:>28}", unit="sim", file=stream, disable=not enabled, leave=True, ncols=90)
 
 
+def _tick(bar, n: int = 1) -> None:
+    """Progress after each simulation, and the safe point where a swallowed Ctrl-C is honoured."""
+    bar.update(n)
+    interrupt.check()
+
+
 def reproduce(
     out: str | Path = "risefly-report",
     only: str | None = None,
@@ -127,13 +135,14 @@ def reproduce(
             t0 = time.perf_counter()
             with _progress(study.simulations(quick), study.id, progress, stream) as bar:
                 try:
-                    result, data = run_study(study, catalog, bar.update, quick)
+                    result, data = run_study(study, catalog, partial(_tick, bar), quick)
                     result.figures = draw_figures(study.figures, data, build, quick)
                     del data  # the records are drawn: keep only the tables
                 except (RiseflyError, ValueError, ArithmeticError) as exc:  # the rest of the report still runs
                     result = StudyResult(study.id, study.chapter, study.title, error=f"{type(exc).__name__}: {exc}")
             result.seconds = time.perf_counter() - t0
             results.append(result)
+            interrupt.check()
     except KeyboardInterrupt:
         interrupted = True
     total = time.perf_counter() - t_all

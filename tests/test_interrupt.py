@@ -1,0 +1,53 @@
+"""A Ctrl-C is never lost, even when Python swallows its KeyboardInterrupt inside a finaliser.
+
+This is what a cold first run does to a plain handler: numba and llvmlite run finalisers by the
+thousand while they compile, and a KeyboardInterrupt raised inside one is printed as "Exception
+ignored" and dropped. The signal here is a real SIGINT, delivered while a real ``__del__`` runs.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+
+from risefly import interrupt
+from risefly.report.reproduction import reproduce
+
+
+class _SigintInFinaliser:
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(10_000):  # the handler runs here, inside __del__, where Python swallows its exception
+            pass
+
+
+def _swallowed_ctrl_c() -> bool:
+    """Deliver a SIGINT inside a finaliser; True when its KeyboardInterrupt was swallowed."""
+    _SigintInFinaliser()  # collected at once: SIGINT inside __del__
+    return True  # reached only because the interrupt was dropped
+
+
+pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+
+
+def test_a_swallowed_ctrl_c_is_still_honoured_at_the_next_check():
+    with interrupt.catching():
+        assert not interrupt.requested()
+        interrupt.check()  # nothing pending: no raise
+        assert _swallowed_ctrl_c()
+        assert interrupt.requested()
+        with pytest.raises(KeyboardInterrupt):
+            interrupt.check()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_reproduce_stops_on_a_swallowed_ctrl_c(tmp_path):
+    out = tmp_path / "report"
+    with interrupt.catching():
+        assert _swallowed_ctrl_c()
+        outcome = reproduce(out, only="3.4.1", quick=True, progress=False)
+    assert not outcome.complete
+    assert not out.exists() and (tmp_path / "report.incomplete" / "summary.json").exists()
+    assert outcome.summary["studies"] == []  # stopped at the first simulation's progress tick
