@@ -1,0 +1,185 @@
+"""Compile every engine once, on all cores, before it is needed: ``risefly precompile``.
+
+risefly's closed loops are compiled by numba on their first call and cached on disk (next to the
+installed sources, or numba's user cache when those are read-only). On a fresh install that first
+call costs seconds per controller and engine: the single-run loop (with a record, with streamed
+metrics, with a disturbance), the batched Monte Carlo engine, the controller's own step, the flight
+sample and the rig emulator's plant. ``risefly precompile`` pays it all up front, in parallel, so a
+report, a sweep or a rig session starts at once. The test suite runs it first for the same reason.
+
+Parallelism is by *function*: numba keeps one cache index per compiled function and updates it
+without a lock (read, add the entry, write back), so two processes adding specialisations of the
+same function at the same moment could lose one entry. Each worker process therefore owns a
+disjoint set of compiled functions (:data:`LANES`); within a lane the work is sequential.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+#: Groups of work, each compiling functions no other group compiles.
+GROUPS: tuple[str, ...] = ("simulate", "batched", "step", "fly", "rig")
+#: Worker lanes: the single-run loop (the most specialisations) alone, the rest together.
+LANES: tuple[tuple[str, ...], ...] = (("simulate",), ("batched", "step", "rig", "fly"))
+
+_SHORT = 0.02  # s of simulated time: enough to run every branch of the loop once
+
+
+def _controllers() -> list[str]:
+    import risefly.controllers  # noqa: F401  (registers every controller)
+    from risefly.controllers.registry import CONTROLLERS
+
+    return list(CONTROLLERS)
+
+
+def _simulate() -> int:
+    """The single-run loop per controller: recorded, streamed metrics, and with a disturbance."""
+    from dataclasses import replace
+
+    from risefly.disturbances import Disturbance
+    from risefly.engine.compiled import simulate
+    from risefly.scenario import load_scenario
+
+    done = 0
+    for name in _controllers():
+        sc = load_scenario("osprey", {"controller": {"name": name}, "horizon": _SHORT})
+        base = sc.options
+        variants = (
+            base,
+            replace(base, record=False),
+            replace(base, disturbance=Disturbance(np.zeros(sc.plant.n), 0.0, 1.0)),
+        )
+        for opt in variants:
+            simulate(sc.plant, sc.controller, sc.reference, sc.x0, opt)
+            done += 1
+    return done
+
+
+def _batched() -> int:
+    """The batched Monte Carlo engine per controller (a few lanes of the shipped sweep)."""
+    from risefly.montecarlo.sweep import Sweep, SweepSpec
+
+    done = 0
+    for name in _controllers():
+        sweep = Sweep(SweepSpec("osprey_montecarlo", controller=name, overrides={"horizon": _SHORT}, draws=2))
+        sweep.evaluate(sweep.model.values(sweep.chunk_normals(0)[:2]), threads=1)
+        done += 1
+    return done
+
+
+def _step() -> int:
+    """Each controller's compiled step, as the rig loop and ``Controller.step`` call it."""
+    from risefly.scenario import load_scenario
+
+    done = 0
+    for name in _controllers():
+        sc = load_scenario("osprey", {"controller": {"name": name}})
+        ctrl, m = sc.controller, sc.plant.m
+        ctrl.reset(sc.options.dt)
+        z = np.zeros(m)
+        ctrl.step(0.0, z, z, x_m=np.zeros(sc.reference.n), x_m_dot=np.zeros(sc.reference.n),
+                  x_m_ddot=np.zeros(sc.reference.n), x=np.zeros(sc.plant.n))  # fmt: skip
+        done += 1
+    return done
+
+
+def _fly() -> int:
+    """The flight sample of every flyable controller (JSBSim's c172p, a fraction of a second)."""
+    from risefly.fdm.flight import FLY_CONTROLLERS, fly
+
+    for name in FLY_CONTROLLERS:
+        fly("c172p", name, horizon=0.05)
+    return len(FLY_CONTROLLERS)
+
+
+def _rig() -> int:
+    """The rig emulator's plant step."""
+    from risefly.rig.emulator import _advance
+
+    n, m = 6, 2
+    _advance(np.eye(n), np.zeros((n, m)), np.eye(n), np.zeros(n), np.zeros(m), np.zeros(n), 0, np.zeros(n))
+    return 1
+
+
+_WORK: dict[str, Callable[[], int]] = {"simulate": _simulate, "batched": _batched, "step": _step, "fly": _fly,
+                                       "rig": _rig}  # fmt: skip
+
+
+def run_groups(groups: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """Compile (or load from the cache) the given groups in this process; seconds and counts per group."""
+    out = {}
+    for g in groups:
+        t0 = time.perf_counter()
+        count = _WORK[g]()
+        out[g] = {"seconds": time.perf_counter() - t0, "compiled": count}
+    return out
+
+
+def precompile(jobs: int | None = None, stream=None) -> dict[str, dict[str, float]]:
+    """Compile every engine, one worker process per lane (at most ``jobs``, default the CPU count).
+
+    Parameters
+    ----------
+    jobs : int, optional
+        Worker processes; 1 runs every lane in this process, one after the other.
+    stream : text stream, optional
+        Where each worker's failure goes (default stderr).
+
+    Returns
+    -------
+    dict
+        Group -> ``{"seconds", "compiled"}``.
+
+    Raises
+    ------
+    RuntimeError
+        A worker failed (its last stderr line is in the message).
+    """
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    if jobs == 1:
+        return run_groups(GROUPS)
+    lanes = [list(lane) for lane in LANES]
+    while len(lanes) > jobs:  # fewer workers than lanes: merge the smallest into the next
+        lanes[-2] += lanes.pop()
+    procs = [
+        subprocess.Popen([sys.executable, "-m", "risefly.precompile", "--worker", ",".join(lane)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+        for lane in lanes
+    ]
+    results: dict[str, dict[str, float]] = {}
+    failed = []
+    for lane, p in zip(lanes, procs, strict=True):
+        out, err = p.communicate()
+        if p.returncode != 0:
+            last = (err.strip().splitlines() or ["no output"])[-1]
+            failed.append(f"lane {'+'.join(lane)}: {last}")
+            continue
+        results.update(json.loads(out.strip().splitlines()[-1]))
+    if failed:
+        raise RuntimeError("precompile failed: " + "; ".join(failed))
+    return results
+
+
+def _main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m risefly.precompile")
+    parser.add_argument("--worker", required=True, help="comma-separated groups to run in this process")
+    args = parser.parse_args(argv)
+    groups = tuple(g for g in args.worker.split(",") if g)
+    unknown = [g for g in groups if g not in _WORK]
+    if unknown:
+        sys.stderr.write(f"unknown precompile group(s) {', '.join(unknown)}; use {', '.join(GROUPS)}\n")
+        return 2
+    print(json.dumps(run_groups(groups)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
