@@ -9,6 +9,21 @@ from risefly.scenario import load_scenario
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _engines_compiled(request):
+    """Compile every engine first, on all cores (``risefly precompile``), when most of the suite runs.
+
+    On a fresh install the suite's time is mostly numba compiling each controller into each engine,
+    one test after another on one core; done first, in parallel, the tests then load it from the
+    cache. A no-op once done for these sources. A small selection compiles only what it needs.
+    """
+    if len(request.session.items) < 50:
+        return
+    from risefly.precompile import precompile
+
+    precompile()
+
+
 @pytest.fixture(scope="session")
 def thesis_tables():
     """The thesis' published numbers as risefly ships them (studies/published.toml): no outside file."""

@@ -22,15 +22,18 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 #: Groups of work, each compiling functions no other group compiles.
 GROUPS: tuple[str, ...] = ("simulate", "batched", "step", "fly", "rig")
-#: Worker lanes: the single-run loop (the most specialisations) alone, the rest together.
-LANES: tuple[tuple[str, ...], ...] = (("simulate",), ("batched", "step", "rig", "fly"))
+#: Worker lanes, of about equal compile time on a cold cache (measured): no function in two lanes.
+LANES: tuple[tuple[str, ...], ...] = (("simulate", "step", "rig"), ("batched", "fly"))
 
-_SHORT = 0.02  # s of simulated time: enough to run every branch of the loop once
+_PACKAGE = Path(__file__).resolve().parent
+_SHORT = 0.02
+_MARK = "risefly-precompile: "  # s of simulated time: enough to run every branch of the loop once
 
 
 def _controllers() -> list[str]:
@@ -123,29 +126,69 @@ def run_groups(groups: tuple[str, ...]) -> dict[str, dict[str, float]]:
     return out
 
 
-def precompile(jobs: int | None = None, stream=None) -> dict[str, dict[str, float]]:
+def _build_id() -> str:
+    """What the cache depends on: risefly's sources, numba, Python, the cache location."""
+    import hashlib
+    import platform
+
+    import numba
+
+    h = hashlib.sha256()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        h.update(path.relative_to(_PACKAGE).as_posix().encode())
+        h.update(path.read_bytes())
+    h.update(f"{numba.__version__}|{platform.python_version()}|{os.environ.get('NUMBA_CACHE_DIR', '')}".encode())
+    return h.hexdigest()
+
+
+def stamp_path() -> Path:
+    """Where a completed precompile leaves its build id (in numba's cache directory)."""
+    cache = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(cache) / "risefly-precompile.stamp" if cache else _PACKAGE / "__pycache__" / "risefly-precompile.stamp"
+
+
+def is_current() -> bool:
+    """Whether the engines were precompiled for exactly these sources, numba and Python."""
+    try:
+        return stamp_path().read_text() == _build_id()
+    except OSError:
+        return False
+
+
+def precompile(jobs: int | None = None, force: bool = False) -> dict[str, dict[str, float]]:
     """Compile every engine, one worker process per lane (at most ``jobs``, default the CPU count).
 
     Parameters
     ----------
     jobs : int, optional
         Worker processes; 1 runs every lane in this process, one after the other.
-    stream : text stream, optional
-        Where each worker's failure goes (default stderr).
+    force : bool
+        Run even when :func:`is_current` says it was done for this build (otherwise that returns
+        ``{}`` at once).
 
     Returns
     -------
     dict
-        Group -> ``{"seconds", "compiled"}``.
+        Group -> ``{"seconds", "compiled"}``; empty when nothing needed doing.
 
     Raises
     ------
     RuntimeError
         A worker failed (its last stderr line is in the message).
     """
+    if not force and is_current():
+        return {}
     jobs = max(1, int(jobs or os.cpu_count() or 1))
-    if jobs == 1:
-        return run_groups(GROUPS)
+    results = run_groups(GROUPS) if jobs == 1 else _in_workers(jobs)
+    try:  # a read-only install still ran the work; it just cannot remember it
+        stamp_path().parent.mkdir(parents=True, exist_ok=True)
+        stamp_path().write_text(_build_id())
+    except OSError:
+        pass
+    return results
+
+
+def _in_workers(jobs: int) -> dict[str, dict[str, float]]:
     lanes = [list(lane) for lane in LANES]
     while len(lanes) > jobs:  # fewer workers than lanes: merge the smallest into the next
         lanes[-2] += lanes.pop()
@@ -162,7 +205,8 @@ def precompile(jobs: int | None = None, stream=None) -> dict[str, dict[str, floa
             last = (err.strip().splitlines() or ["no output"])[-1]
             failed.append(f"lane {'+'.join(lane)}: {last}")
             continue
-        results.update(json.loads(out.strip().splitlines()[-1]))
+        line = [ln for ln in out.splitlines() if ln.startswith(_MARK)][-1]  # JSBSim also prints on stdout
+        results.update(json.loads(line[len(_MARK) :]))
     if failed:
         raise RuntimeError("precompile failed: " + "; ".join(failed))
     return results
@@ -177,7 +221,7 @@ def _main(argv: list[str] | None = None) -> int:
     if unknown:
         sys.stderr.write(f"unknown precompile group(s) {', '.join(unknown)}; use {', '.join(GROUPS)}\n")
         return 2
-    print(json.dumps(run_groups(groups)))
+    print(_MARK + json.dumps(run_groups(groups)), flush=True)
     return 0
 
 

@@ -6,7 +6,8 @@
 ``risefly linearize`` / ``risefly fly`` trim, linearise and fly a JSBSim aircraft;
 ``risefly schema`` prints the scenario file's JSON Schema;
 ``risefly check [SCENARIO]`` reports CB, D and the sampled-data gain bound without running;
-``risefly export SCENARIO`` writes a scenario's controllers as dependency-free C99 (:mod:`risefly.export`).
+``risefly export SCENARIO`` writes a scenario's controllers as dependency-free C99 (:mod:`risefly.export`);
+``risefly precompile`` compiles every engine once, in parallel (:mod:`risefly.precompile`).
 Exit codes: 0 success, 2 bad input (one line on stderr), 1 failure at run time (e.g. divergence).
 
 Each subcommand is a module with ``add_parser(subparsers)`` and ``run(args) -> int``; adding one is
@@ -34,6 +35,7 @@ COMMANDS: tuple[str, ...] = (
     "risefly.export.cli",
     "risefly.montecarlo.cli",
     "risefly.rig.cli",
+    "risefly.cli.precompile",
 )
 
 

@@ -1,0 +1,53 @@
+"""``risefly precompile`` covers what the product runs: afterwards a new process compiles nothing."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from risefly.precompile import is_current, precompile
+
+# Runs every engine path in a fresh process and reports numba's cache statistics per dispatcher.
+_PROBE = r"""
+import json
+from dataclasses import replace
+import numpy as np
+from risefly.precompile import _batched, _fly, _rig, _simulate, _step
+from risefly.engine.kernel import run_loop
+from risefly.montecarlo.batched import run_batch
+from risefly.controllers.dispatch import step_once
+from risefly.rig.emulator import _advance
+from risefly.fdm.sample import flight_sample
+_simulate(); _batched(); _step(); _rig(); _fly()
+out = {}
+for name, d in (("run_loop", run_loop), ("run_batch", run_batch), ("step_once", step_once), ("_advance", _advance),
+                ("flight_sample", flight_sample)):
+    st = d.stats
+    out[name] = {"hits": sum(st.cache_hits.values()), "misses": sum(st.cache_misses.values())}
+print(json.dumps(out))
+"""
+
+
+def test_after_precompile_a_new_process_loads_every_engine_from_the_cache():
+    precompile()  # a no-op when the session already did it for these sources
+    assert is_current()
+    res = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    stats = json.loads(res.stdout.strip().splitlines()[-1])
+    for name, st in stats.items():
+        assert st["misses"] == 0, (name, st)  # nothing compiled: precompile had covered it
+        assert st["hits"] > 0, (name, st)
+    assert stats["run_loop"]["hits"] >= 3 * 8  # every controller, recorded, streamed, disturbed
+
+
+def test_cli_precompile_json_and_bad_jobs():
+    precompile()
+    res = subprocess.run([sys.executable, "-m", "risefly.cli", "precompile", "--json"], capture_output=True,
+                         text=True, timeout=600)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout) == {"already_done": True, "groups": {}}
+    bad = subprocess.run([sys.executable, "-m", "risefly.cli", "precompile", "--jobs", "0"], capture_output=True,
+                         text=True, timeout=60)  # fmt: skip
+    assert bad.returncode == 2
+    assert bad.stderr.strip().count("\n") == 0 and "--jobs must be at least 1" in bad.stderr
