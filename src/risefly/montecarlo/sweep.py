@@ -61,6 +61,12 @@ def _metric_names(outputs: tuple[str, ...], inputs: tuple[str, ...]) -> list[str
     return [*cols, "J", "mse_mean", "worst_relative_rms_error", "samples"]
 
 
+def chunk_normals(seed: int, c: int, rows: int, variables: int) -> np.ndarray:
+    """Standard-normal samples (rows, variables) of chunk ``c``: ``SeedSequence(seed, spawn_key=(c,))``."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(c,)))
+    return rng.standard_normal((rows, variables))
+
+
 class Sweep:
     """A sweep ready to evaluate: nominal scenario, uncertainty model, shared reference trajectory.
 
@@ -154,8 +160,7 @@ class Sweep:
     def chunk_normals(self, c: int) -> np.ndarray:
         """The standard-normal samples of chunk ``c``, shape (runs, variables)."""
         _, rows = self.chunk_rows(c)
-        rng = np.random.default_rng(np.random.SeedSequence(self.model.seed, spawn_key=(c,)))
-        return rng.standard_normal((rows, len(self.model.variables)))
+        return chunk_normals(self.model.seed, c, rows, len(self.model.variables))
 
     # -- evaluation -------------------------------------------------------------------------
     def perturbed(self, values: np.ndarray) -> dict[str, np.ndarray]:

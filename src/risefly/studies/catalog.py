@@ -77,6 +77,7 @@ class Study:
     spread: float = 0.3
     draws: int = 200
     seed: int = 0
+    threshold: float = 0.1
     tanh_gain: float = 5.0
 
     def draws_for(self, quick: bool) -> int:

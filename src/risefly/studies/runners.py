@@ -239,20 +239,33 @@ def _limits_tables(study: Study, catalog: Catalog) -> list[ResultTable]:
 def _robustness(ctx: _Context, draws: int) -> tuple[dict[str, Any], list[ResultTable]]:
     study = ctx.study
     results = robustness_runs(
-        study.scenario, study.controllers, study.spread, draws, study.seed, ctx.tick, study.overrides
+        study.scenario,
+        study.controllers,
+        study.spread,
+        draws,
+        study.seed,
+        ctx.tick,
+        study.overrides,
+        study.threshold,
     )
     ctx.simulations += draws * len(study.controllers)
     table = ResultTable(
         f"{study.id}",
-        f"Worst-axis relative RMS error over {draws} plants with A, B perturbed by +-{100 * study.spread:g} %",
+        f"Worst-axis relative RMS error over {draws} plants with A, B perturbed by +-{100 * study.spread:g} %;"
+        f" a run fails when it diverges or its error exceeds {study.threshold:g} (Clopper-Pearson 95 % bounds on"
+        " the failure probability)",
     )
     for name, res in results.items():
         ok = res.scores[np.isfinite(res.scores)]
+        low, high = res.failure["clopper_pearson"]
         for column, value in (
             ("median", float(np.median(ok)) if ok.size else math.nan),
             ("95th percentile", float(np.percentile(ok, 95)) if ok.size else math.nan),
             ("worst", float(ok.max()) if ok.size else math.nan),
             ("diverged (of draws)", float(res.diverged)),
+            ("failures (of draws)", float(res.failures)),
+            ("P(fail) 95 % low", low),
+            ("P(fail) 95 % high", high),
         ):
             table.cells.append(Cell(table.id, name, column, None, value, "beyond"))
         ctx.simulate_s += res.simulate_s
@@ -306,7 +319,8 @@ def run_study(
             _describe(ctx.scenario(), study.overrides)
             + f" Every entry of A and B is scaled by an independent factor uniform in [1 - {study.spread:g},"
             f" 1 + {study.spread:g}] (zeros stay zero), seed {study.seed}; every controller is designed on the"
-            " NOMINAL model (D, the LQR gain, MacKunis' estimate B-hat) and flies all the perturbed plants."
+            " NOMINAL model (D, the LQR gain, MacKunis' estimate B-hat) and flies all the perturbed plants, in the"
+            " batched Monte Carlo engine (`risefly montecarlo`'s, every core)."
         )
     elif study.kind == "limits":
         result.tables = _limits_tables(study, catalog)

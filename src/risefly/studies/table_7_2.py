@@ -60,3 +60,21 @@ def table_7_2_entries(avg: Metrics) -> Iterator[tuple[str, str, str, str, float]
         for row, (output, inp) in TABLE_7_2_ROWS.items():
             signal = inp if is_input else output
             yield key, label, row, signal, getattr(avg, attr)[signal]
+
+
+def table_7_2_batched(controller: str = "robust", overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """The five runs of Table 7.2 in the batched engine (:class:`risefly.montecarlo.sweep.Sweep`).
+
+    The five initial states of (7.1) are written as the values of an ``x0`` uncertainty in
+    ``replace`` mode, so the batch flies exactly :func:`table_7_2_runs`' set-up; returns, per run,
+    its metric columns (``rms_error.velocity``, ``std_input.rudder``, ..., ``samples``).
+    """
+    from risefly.montecarlo.sweep import Sweep, SweepSpec  # the studies need the batched engine only here
+
+    ov: dict[str, Any] = {"controller": {"name": controller}}
+    ov.update(overrides or {})
+    x0 = {"target": "x0", "distribution": "uniform", "lo": 0.0, "hi": 4.0, "mode": "replace"}
+    ov["uncertainty"] = {"draws": 5, "parameter": [x0]}
+    sweep = Sweep(SweepSpec("osprey", controller, ov))
+    cols = sweep.evaluate(np.array(table_7_2_initial_states(sweep.n)))
+    return [{k: v[r] for k, v in cols.items()} for r in range(5)]
