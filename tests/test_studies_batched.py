@@ -85,3 +85,25 @@ def test_table_7_2_mackunis_from_rest_is_sensitive_to_rounding_in_both_engines()
     spread = max(moved.values())
     for label, got, val in _table_7_2_cells(cols, rec0):
         assert abs(got - val) <= 2.0 * spread * abs(val), (label, got, val, spread)
+
+
+def test_ctrl_c_stops_reproduce_inside_the_batched_robustness_study(tmp_path):
+    """SIGINT while the batched study runs (the tick after each chunk checks it): exit 130, report incomplete."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "report"
+    cmd = [sys.executable, "-m", "risefly.cli", "reproduce", "--only", "beyond-robustness-osprey", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(5.0)  # inside the study: 70,000 runs take minutes
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert time.perf_counter() - t0 < 60.0  # stopped at a chunk's end, not at the study's
+    assert not out.exists()
+    summary = json.loads((tmp_path / "report.incomplete" / "summary.json").read_text())
+    assert summary["complete"] is False

@@ -32,8 +32,9 @@ from risefly.montecarlo.stats import failure_intervals
 from risefly.montecarlo.sweep import Sweep, SweepSpec, chunk_normals
 from risefly.montecarlo.uncertainty import parse_uncertainty
 
-#: Runs per chunk: the progress tick (and with it the Ctrl-C check) comes once per chunk.
-CHUNK = 1000
+#: Runs per chunk: the progress tick (and with it the Ctrl-C check) comes once per chunk; 16 groups of
+#: 64 lanes, so two threads share a chunk evenly.
+CHUNK = 1024
 
 
 @dataclass
