@@ -47,7 +47,7 @@ class RobustnessResult:
     simulate_s: float
     failures: int = 0
     failure: dict[str, Any] = field(default_factory=dict)
-    setup_s: float = 0.0
+    setup_s: float = 0.0  # building the sweep (the reference trajectory); a cold kernel compiles in chunk 0
 
 
 def uncertainty_tables(spread: float, draws: int, seed: int, threshold: float = math.inf) -> dict[str, Any]:
@@ -170,8 +170,7 @@ def robustness_runs(
     for name in controllers:
         t0 = time.perf_counter()
         sweep = robustness_sweep(scenario, name, spread, draws, seed, overrides, threshold)
-        sweep.warm_up()  # compile (or load the cached kernel) outside the timed runs
-        setup = time.perf_counter() - t0
+        setup = time.perf_counter() - t0  # no warm-up batch: in --quick mode it would double the work
         scores = np.empty(draws)
         failures = 0
         elapsed = 0.0
