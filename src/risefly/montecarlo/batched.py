@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from risefly.controllers.dispatch import controller_step
+from risefly.controllers.optimal import optimal_params_at
 from risefly.controllers.robust import robust_params_at, robust_state_at
 from risefly.engine.kernel import RECORD_ROW, _nl, _row, _row_at, _row_of, run_loop
 from risefly.jit import FAST
@@ -183,6 +184,22 @@ def _robust_lanes(cp, cs, dt, e, u, L):
                 cs[S.Pi + i, ll] = pi + dt * beta * s
 
 
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _optimal_lanes(cp, e, u, L):
+    """The optimal part of (4.19), u -= D R^-1 e, of :func:`risefly.controllers.optimal.optimal_step`, lanes innermost.
+
+    Run after :func:`_robust_lanes` (W_hat of (4.20) is the robust bracket); the same sums in the same order.
+    """
+    m = e.shape[0]
+    P = optimal_params_at(cp, m)
+    for i in range(m):
+        for ll in range(L):
+            acc = 0.0
+            for j in range(m):
+                acc += cp[P.Rinv + i * m + j, ll] * e[j, ll]
+            u[i, ll] -= cp[P.D + i, ll] * acc
+
+
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
 def run_batch(
     Avals,
@@ -226,7 +243,8 @@ def run_batch(
     Shared: C, the nonlinear terms ``nl``, the gust direction ``gvec``, the reference outputs
     ``ym_tab[k]`` and signals ``sig_tab[k]`` (read when ``reads_ref``), limits, Q and R diagonals.
     ``k_tail``: first sample of the steady-state window. ``lanes_law``: 1 runs the robust law
-    across lanes (:func:`_robust_lanes`), 0 calls the controller's kernel lane by lane.
+    across lanes (:func:`_robust_lanes`), 2 the robust optimal law (then :func:`_optimal_lanes`), 0 calls
+    the controller's kernel lane by lane.
     """
     R_ = x0.shape[0]
     n = x0.shape[1]
@@ -337,6 +355,9 @@ def run_batch(
                     e[i, ll] = y[i, ll] - ym[i]
             if lanes_law == 1:
                 _robust_lanes(cpT, csT, dt, e, uc, L)
+            elif lanes_law == 2:  # a branch of its own: sharing robust's call cost robust 35 % (measured)
+                _robust_lanes(cpT, csT, dt, e, uc, L)
+                _optimal_lanes(cpT, e, uc, L)
             else:
                 ref = sig_tab[k]
                 for ll in range(L):
