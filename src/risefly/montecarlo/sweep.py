@@ -22,6 +22,9 @@ from risefly.montecarlo.batched import LANES, raw_width, reference_signals, refe
 from risefly.montecarlo.uncertainty import UncertaintyModel, check_requirements, parse_uncertainty
 from risefly.scenario import Scenario, build_controller, load_scenario
 
+#: Controller kind -> the law the batched kernel runs across lanes (robust 1, robust optimal 2; 0: lane by lane).
+_LANES_LAW = {1: 1, 2: 2}
+
 #: Smallest chunk the runner accepts (scheduler overhead stays below 0.1 % of the work).
 MIN_CHUNK = 1000
 
@@ -59,6 +62,12 @@ def _metric_names(outputs: tuple[str, ...], inputs: tuple[str, ...]) -> list[str
     for key in ("rms_input", "std_input", "max_abs_input"):
         cols += [f"{key}.{i}" for i in inputs]
     return [*cols, "J", "mse_mean", "worst_relative_rms_error", "samples"]
+
+
+def chunk_normals(seed: int, c: int, rows: int, variables: int) -> np.ndarray:
+    """Standard-normal samples (rows, variables) of chunk ``c``: ``SeedSequence(seed, spawn_key=(c,))``."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(c,)))
+    return rng.standard_normal((rows, variables))
 
 
 class Sweep:
@@ -154,8 +163,7 @@ class Sweep:
     def chunk_normals(self, c: int) -> np.ndarray:
         """The standard-normal samples of chunk ``c``, shape (runs, variables)."""
         _, rows = self.chunk_rows(c)
-        rng = np.random.default_rng(np.random.SeedSequence(self.model.seed, spawn_key=(c,)))
-        return rng.standard_normal((rows, len(self.model.variables)))
+        return chunk_normals(self.model.seed, c, rows, len(self.model.variables))
 
     # -- evaluation -------------------------------------------------------------------------
     def perturbed(self, values: np.ndarray) -> dict[str, np.ndarray]:
@@ -288,7 +296,7 @@ class Sweep:
                 self.sig,
                 self.reads_ref,
                 kind_tag(sc.controller.kind),
-                1 if sc.controller.kind == 1 else 0,
+                _LANES_LAW.get(sc.controller.kind, 0),
                 cparams[lo:hi],
                 cstate[lo:hi],
                 limits,
