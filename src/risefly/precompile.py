@@ -142,56 +142,73 @@ def _build_id() -> str:
 
 
 def stamp_path() -> Path:
-    """Where a completed precompile leaves its build id (in numba's cache directory)."""
+    """Where precompile notes what it completed for which build (numba's cache directory)."""
     cache = os.environ.get("NUMBA_CACHE_DIR")
-    return Path(cache) / "risefly-precompile.stamp" if cache else _PACKAGE / "__pycache__" / "risefly-precompile.stamp"
+    return Path(cache) / "risefly-precompile.json" if cache else _PACKAGE / "__pycache__" / "risefly-precompile.json"
 
 
-def is_current() -> bool:
-    """Whether the engines were precompiled for exactly these sources, numba and Python."""
+def _done() -> set[str]:
+    """Groups already compiled for exactly these sources, numba, Python and cache location."""
     try:
-        return stamp_path().read_text() == _build_id()
-    except OSError:
-        return False
+        note = json.loads(stamp_path().read_text())
+        return set(note["groups"]) if note["build"] == _build_id() else set()
+    except (OSError, ValueError, KeyError, TypeError):
+        return set()
 
 
-def precompile(jobs: int | None = None, force: bool = False) -> dict[str, dict[str, float]]:
-    """Compile every engine, one worker process per lane (at most ``jobs``, default the CPU count).
+def is_current(groups: tuple[str, ...] = GROUPS) -> bool:
+    """Whether ``groups`` were precompiled for exactly these sources, numba and Python."""
+    return set(groups) <= _done()
+
+
+def precompile(
+    jobs: int | None = None, force: bool = False, groups: tuple[str, ...] = GROUPS
+) -> dict[str, dict[str, float]]:
+    """Compile every engine of ``groups``, one worker process per lane (at most ``jobs``).
 
     Parameters
     ----------
     jobs : int, optional
-        Worker processes; 1 runs every lane in this process, one after the other.
+        Worker processes (default the CPU count); 1 runs everything in this process.
     force : bool
-        Run even when :func:`is_current` says it was done for this build (otherwise that returns
-        ``{}`` at once).
+        Also redo groups already compiled for this build.
+    groups : tuple of str
+        Which of :data:`GROUPS` (``risefly reproduce`` asks for the two it flies).
 
     Returns
     -------
     dict
-        Group -> ``{"seconds", "compiled"}``; empty when nothing needed doing.
+        Group -> ``{"seconds", "compiled"}``, for the groups that ran (empty: nothing to do).
 
     Raises
     ------
     RuntimeError
         A worker failed (its last stderr line is in the message).
     """
-    if not force and is_current():
+    done = set() if force else _done()
+    todo = tuple(g for g in GROUPS if g in groups and g not in done)
+    if not todo:
         return {}
     jobs = max(1, int(jobs or os.cpu_count() or 1))
-    results = run_groups(GROUPS) if jobs == 1 else _in_workers(jobs)
+    results = run_groups(todo) if jobs == 1 else _in_workers(todo, jobs)
     try:  # a read-only install still ran the work; it just cannot remember it
         stamp_path().parent.mkdir(parents=True, exist_ok=True)
-        stamp_path().write_text(_build_id())
+        note = {"build": _build_id(), "groups": sorted(_done() | set(todo))}
+        tmp = stamp_path().with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(note))
+        os.replace(tmp, stamp_path())
     except OSError:
         pass
     return results
 
 
-def _in_workers(jobs: int) -> dict[str, dict[str, float]]:
-    lanes = [list(lane) for lane in LANES]
-    while len(lanes) > jobs:  # fewer workers than lanes: merge the smallest into the next
+def _in_workers(todo: tuple[str, ...], jobs: int) -> dict[str, dict[str, float]]:
+    lanes = [[g for g in lane if g in todo] for lane in LANES]
+    lanes = [lane for lane in lanes if lane]
+    while len(lanes) > jobs:  # fewer workers than lanes: merge the last into the one before
         lanes[-2] += lanes.pop()
+    if len(lanes) == 1:
+        return run_groups(tuple(lanes[0]))
     procs = [
         subprocess.Popen([sys.executable, "-m", "risefly.precompile", "--worker", ",".join(lane)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip

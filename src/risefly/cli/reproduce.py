@@ -32,6 +32,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from risefly.preflight import announce_study
 
+    if args.only is None:
+        _compile_first(not args.no_progress)
     warnings: list[str] = []  # each study's pre-flight warnings, printed on stderr as it starts
     on_study = lambda study: warnings.extend(announce_study(study))  # noqa: E731
     outcome = reproduce(args.out, args.only, args.quick, progress=not args.no_progress, on_study=on_study)
@@ -57,3 +59,22 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"risefly: interrupted: the partial report is in {outcome.path} (marked incomplete)\n")
         return 130
     return 1 if c["failed_studies"] else 0
+
+
+def _compile_first(show: bool) -> None:
+    """On a fresh install, compile the engines the report flies on all cores first (``risefly precompile``).
+
+    One-off; skipped at once when already done for this install. A failure here only costs time:
+    the studies then compile what they need as they go.
+    """
+    from risefly.precompile import is_current, precompile
+
+    groups = ("simulate", "batched")
+    if is_current(groups):
+        return
+    if show:
+        sys.stderr.write("compiling the engines on all cores (once per install; `risefly precompile`) ...\n")
+    try:
+        precompile(groups=groups)
+    except RuntimeError as exc:
+        sys.stderr.write(f"risefly: warning: {exc}; the studies compile as they go\n")
