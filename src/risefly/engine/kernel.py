@@ -272,6 +272,7 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     status = 0
     signal = -1
     next_rec = ((k0 + every - 1) // every) * every  # the first recorded sample of this chunk
+    row = next_rec // every  # its record row, then counted: k // every per sample cost an integer division
     k = k0
     while k <= k1:
         t = k * dt
@@ -301,8 +302,6 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
             for i in range(m):
                 u[i] = ucmd[i]
         if recording and k == next_rec:  # a counter, not k % every: an integer division per sample cost 4 %
-            row = k // every
-            next_rec += every
             for i in range(n):
                 R[row, rx + i] = x[i]
                 R[row, rxm + i] = xm[i]
@@ -311,6 +310,8 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
                 R[row, rym + i] = ym[i]
                 R[row, ru + i] = u[i]
                 R[row, rucmd + i] = ucmd[i]
+            row += 1
+            next_rec += every
         if stream is not None:
             _accumulate(stream, k, e, ym, u)
         for i in range(m):
