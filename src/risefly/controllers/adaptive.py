@@ -128,10 +128,11 @@ def adaptive_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (doc
     first = state[S.started] == 0.0
     robust_step(params, state, t, dt, e, y, ym, ref, x, u)
     q = m + P.npairs
+    Cm = params[P.C : P.C + m * n]  # a view indexed by loop counters: vectorises (see learning.py)
     for j in range(m):
         acc = 0.0
         for k in range(n):
-            acc += params[P.C + j * n + k] * ref[2 * n + k]
+            acc += Cm[j * n + k] * ref[2 * n + k]
         state[S.sigma + j] = -acc
     for t_ in range(P.npairs):
         state[S.sigma + m + t_] = ref[n + int(params[P.pair_k + t_])]

@@ -30,10 +30,11 @@ def optimal_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (docu
     m = e.shape[0]
     robust_step(params, state, t, dt, e, y, ym, ref, x, u)
     P = optimal_params_at(params, m)
+    Rinv = params[P.Rinv : P.Rinv + m * m]  # a view indexed by loop counters: vectorises (see learning.py)
     for i in range(m):
         acc = 0.0
         for j in range(m):
-            acc += params[P.Rinv + i * m + j] * e[j]
+            acc += Rinv[i * m + j] * e[j]
         u[i] -= params[P.D + i] * acc
 
 

@@ -34,7 +34,8 @@ RECORD_ROW = Layout(
     ],
     mutable=True,
 )
-_record_at = RECORD_ROW.index_function()
+# the work buffer of run_loop starts with one record row in this order, copied to R in one pass
+assert [f.name for f in RECORD_ROW.fields] == ["x", "x_m", "y", "y_m", "u", "u_cmd"]
 
 
 @kernel
@@ -223,7 +224,6 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     k0, k1, k_last, base, every = span
     m = C.shape[0]
     n = A.shape[0]
-    rx, rxm, ry, rym, ru, rucmd = _record_at(R, n, m)
     recording = R.shape[0] > 0
     q = Bm.shape[1]
     # Everything the loop writes per sample lives in one work buffer (the controller state copied
@@ -234,8 +234,13 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     # (4 KiB for the adaptive controller on the Osprey, its largest state).
     ns = cstate.shape[0]
     W = np.zeros(15 * n + 5 * m + q + ns)
-    x, o = _take(W, 0, n)
+    x, o = _take(W, 0, n)  # W[:rw] is the record row (RECORD_ROW): x, x_m, y, y_m, u, u_cmd
     xm, o = _take(W, o, n)
+    y, o = _take(W, o, m)
+    ym, o = _take(W, o, m)
+    u, o = _take(W, o, m)
+    ucmd, o = _take(W, o, m)
+    rw = o
     xt, o = _take(W, o, n)
     xmt, o = _take(W, o, n)
     k1_, o = _take(W, o, n)
@@ -248,10 +253,6 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     m4, o = _take(W, o, n)
     sig, o = _take(W, o, 3 * n)
     e, o = _take(W, o, m)
-    y, o = _take(W, o, m)
-    ym, o = _take(W, o, m)
-    u, o = _take(W, o, m)
-    ucmd, o = _take(W, o, m)
     um_dot, o = _take(W, o, q)
     cs, o = _take(W, o, ns)
     x[:] = carry[:n]
@@ -302,14 +303,8 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
             for i in range(m):
                 u[i] = ucmd[i]
         if recording and k == next_rec:  # a counter, not k % every: an integer division per sample cost 4 %
-            for i in range(n):
-                R[row, rx + i] = x[i]
-                R[row, rxm + i] = xm[i]
-            for i in range(m):
-                R[row, ry + i] = y[i]
-                R[row, rym + i] = ym[i]
-                R[row, ru + i] = u[i]
-                R[row, rucmd + i] = ucmd[i]
+            for i in range(rw):  # one contiguous pass from the buffer's head: six pointer streams spilled
+                R[row, i] = W[i]
             row += 1
             next_rec += every
         if stream is not None:
