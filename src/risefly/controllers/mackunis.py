@@ -97,13 +97,12 @@ def mackunis_step(params, state, t, dt, e, y, ym, ref, x, u):  # noqa: D103 (doc
     learning_feedforward(
         params, P, state, S, first, dt, eM, minus_ones, alpha, state[S.f : S.f + q], state[S.ff : S.ff + m]
     )
-    # views indexed by loop counters: state[S.x + j] with a runtime offset vectorises as a gather
-    Oinv, ks1 = params[P.Omega_inv : P.Omega_inv + m * m], params[P.ks1 : P.ks1 + m]
-    e0, Iy, Is, ff = state[S.e0 : S.e0 + m], state[S.Iy : S.Iy + m], state[S.Is : S.Is + m], state[S.ff : S.ff + m]
     for i in range(m):
         acc = 0.0
         for j in range(m):
-            acc += Oinv[i * m + j] * (ks1[j] * (eM[j] - e0[j]) + Iy[j] + Is[j] + ff[j])
+            bracket = params[P.ks1 + j] * (state[S.eM + j] - state[S.e0 + j]) + state[S.Iy + j] + state[S.Is + j] \
+                + state[S.ff + j]  # fmt: skip
+            acc += params[P.Omega_inv + i * m + j] * bracket
         u[i] = -params[P.alpha + i] * state[S.Iu + i] + acc
     for i in range(m):
         ei = state[S.eM + i]
