@@ -103,6 +103,7 @@ class Layout:
         self.tuple_type = collections.namedtuple(name, [f.name for f in self.fields])
         self._code = {f.name: compile(f.size, "<size>", "eval") for f in self.fields}  # vetted by Field.names
         self._index: Any = None
+        self._sizes: dict[tuple, dict[str, int]] = {}
         self.index_type = collections.namedtuple(name + "_index", [f.name for f in self.fields])
 
     def extend(self, name: str, *fields: Field) -> Layout:
@@ -120,10 +121,15 @@ class Layout:
     def sizes(self, dims: Mapping[str, int]) -> dict[str, int]:
         """Size of every field for the given dimensions (stored dimensions included in ``dims``)."""
         env = {k: int(v) for k, v in dims.items()}
-        missing = [d for d in self.dims if d not in env] + [f.name for f in self.fields if f.dim and f.name not in env]
-        if missing:
-            raise ValueError(f"layout {self.name} needs the dimension(s) {', '.join(missing)}")
-        return {f.name: self._size_of(f, env) for f in self.fields}
+        key = tuple(sorted(env.items()))
+        known = self._sizes.get(key)
+        if known is None:  # every run packs its parameters: evaluate the size expressions once per dims
+            missing = [d for d in self.dims if d not in env]
+            missing += [f.name for f in self.fields if f.dim and f.name not in env]
+            if missing:
+                raise ValueError(f"layout {self.name} needs the dimension(s) {', '.join(missing)}")
+            known = self._sizes[key] = {f.name: self._size_of(f, env) for f in self.fields}
+        return dict(known)
 
     def _size_of(self, f: Field, env: Mapping[str, int]) -> int:
         n = int(eval(self._code[f.name], {"__builtins__": {}}, dict(env)))
