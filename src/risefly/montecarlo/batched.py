@@ -6,9 +6,11 @@ its trajectory y_m(t_k) and signals [x_m, x_m', x_m''] are computed once per bat
 single-run engine itself (bit for bit the values every single run sees). Runs are laid out as a
 structure of arrays, ``lanes`` runs per group on the innermost index, so the plant arithmetic of a
 group is one SIMD loop per matrix entry; only the non-zero entries of A and B (the union over the
-batch: block-diagonal or sparse plants cost what they hold) are multiplied. The controller kernel
-runs per lane on that lane's row of the parameter and state arrays (every controller of the
-family, the same kernel the single-run engine inlines).
+batch: block-diagonal or sparse plants cost what they hold) are multiplied. The robust (3.16),
+robust optimal (4.19)-(4.20) and robust adaptive (5.5)-(5.8) laws run across lanes too (lanes
+innermost, the single-run kernel's sums in the same order); every other controller's kernel runs
+per lane on that lane's row of the parameter and state arrays (the same kernel the single-run
+engine inlines).
 
 Nothing is recorded per step: the kernel accumulates, per run, the sums of e, e^2, |e| over the
 steady-state window, u, u^2, max |u| and the quadratic index, from which :func:`finish_metrics`
@@ -27,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from risefly.controllers.adaptive import adaptive_params_at, adaptive_state_at
 from risefly.controllers.dispatch import controller_step
 from risefly.controllers.optimal import optimal_params_at
 from risefly.controllers.robust import robust_params_at, robust_state_at
@@ -200,6 +203,72 @@ def _optimal_lanes(cp, e, u, L):
             u[i, ll] -= cp[P.D + i, ll] * acc
 
 
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _adaptive_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
+    """The robust adaptive law (5.5)-(5.8) of :func:`risefly.controllers.adaptive.adaptive_step`, lanes innermost.
+
+    The robust bracket by :func:`_robust_lanes`, then Sigma (5.19) and the sampled learning update
+    (5.7) with the feedforward -D Xi of :func:`risefly.controllers.learning.learning_feedforward`,
+    each sum over the same index in the same order. ``first``, ``de``, ``le``, ``acc``: (L,) scratch.
+    The structure (dimensions, block rows, pair indices) is read from lane 0: it comes from the
+    plant's structure, the same for every run of a batch.
+    """
+    m = e.shape[0]
+    n = ref.shape[0] // 3
+    c0 = cp[:, 0]
+    P = adaptive_params_at(c0, m, n)
+    S = adaptive_state_at(cs[:, 0], m, P.nb, P.npairs)
+    for ll in range(L):
+        first[ll] = cs[S.started, ll] == 0.0
+    _robust_lanes(cp, cs, dt, e, u, L)
+    q = m + P.npairs
+    nb = P.nb
+    p = nb * q
+    for j in range(m):
+        for ll in range(L):
+            a = 0.0
+            for k in range(n):
+                a += cp[P.C + j * n + k, ll] * ref[2 * n + k]
+            cs[S.sigma + j, ll] = -a
+    for t_ in range(P.npairs):
+        v = ref[n + int(c0[P.pair_k + t_])]
+        for ll in range(L):
+            cs[S.sigma + m + t_, ll] = v
+    for ll in range(L):
+        if first[ll] != 0.0:
+            for j in range(p):
+                cs[S.G + j, ll] = 0.0
+            for i in range(m):
+                cs[S.Xi + i, ll] = 0.0
+    for i in range(m):
+        for ll in range(L):
+            u[i, ll] -= cp[P.D + i, ll] * cs[S.Xi + i, ll]
+    # one pass per block: G_k, psi_hat_k = Proj(Gamma G_k), and Xi_{k+1} = Xi_k + dt Y_k psi_hat_k
+    for b in range(nb):
+        i = int(c0[P.rows + b])
+        for ll in range(L):
+            f0 = first[ll] != 0.0
+            de[ll] = 0.0 if f0 else e[i, ll] - cs[S.e_prev + i, ll]
+            le[ll] = 0.0 if f0 else dt * cp[P.Lambda + i, ll] * cs[S.e_prev + i, ll]
+            acc[ll] = 0.0
+        for l in range(q):
+            k = b * q + l
+            for ll in range(L):
+                fl = cs[S.sigma + l, ll]
+                g = cs[S.G + k, ll] + fl * de[ll] + cs[S.f_prev + l, ll] * le[ll]
+                cs[S.G + k, ll] = g
+                lim = cp[P.bound + k, ll]
+                acc[ll] += fl * min(max(cp[P.Gamma + k, ll] * g, -lim), lim)
+        for ll in range(L):
+            cs[S.Xi + i, ll] += dt * acc[ll]
+    for l in range(q):
+        for ll in range(L):
+            cs[S.f_prev + l, ll] = cs[S.sigma + l, ll]
+    for i in range(m):
+        for ll in range(L):
+            cs[S.e_prev + i, ll] = e[i, ll]
+
+
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
 def run_batch(
     Avals,
@@ -243,8 +312,8 @@ def run_batch(
     Shared: C, the nonlinear terms ``nl``, the gust direction ``gvec``, the reference outputs
     ``ym_tab[k]`` and signals ``sig_tab[k]`` (read when ``reads_ref``), limits, Q and R diagonals.
     ``k_tail``: first sample of the steady-state window. ``lanes_law``: 1 runs the robust law
-    across lanes (:func:`_robust_lanes`), 2 the robust optimal law (then :func:`_optimal_lanes`), 0 calls
-    the controller's kernel lane by lane.
+    across lanes (:func:`_robust_lanes`), 2 the robust optimal law (then :func:`_optimal_lanes`), 3 the
+    robust adaptive law (:func:`_adaptive_lanes`), 0 calls the controller's kernel lane by lane.
     """
     R_ = x0.shape[0]
     n = x0.shape[1]
@@ -310,6 +379,10 @@ def run_batch(
     u1 = np.zeros(m)
     x1 = np.zeros(n)
     nothing = np.empty(0)
+    lf = np.zeros(L)  # scratch of the lane laws
+    lde = np.zeros(L)
+    lle = np.zeros(L)
+    lacc = np.zeros(L)
     h = dt / substeps
     hh = 0.5 * h
     for g0 in range(0, R_, L):
@@ -358,6 +431,8 @@ def run_batch(
             elif lanes_law == 2:  # a branch of its own: sharing robust's call cost robust 35 % (measured)
                 _robust_lanes(cpT, csT, dt, e, uc, L)
                 _optimal_lanes(cpT, e, uc, L)
+            elif lanes_law == 3:
+                _adaptive_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
             else:
                 ref = sig_tab[k]
                 for ll in range(L):
