@@ -22,7 +22,7 @@ from risefly.montecarlo.batched import LANES, raw_width, reference_signals, refe
 from risefly.montecarlo.uncertainty import UncertaintyModel, check_requirements, parse_uncertainty
 from risefly.scenario import Scenario, build_controller, load_scenario
 
-#: Controller kind -> the law the batched kernel runs across lanes (robust 1, robust optimal 2, robust adaptive 3; 0: lane by lane).
+#: Controller kind -> the law the batched kernel runs across lanes (0: the kernel lane by lane).
 _LANES_LAW = {1: 1, 2: 2, 3: 3}
 
 #: Smallest chunk the runner accepts (scheduler overhead stays below 0.1 % of the work).
