@@ -7,10 +7,10 @@ single-run engine itself (bit for bit the values every single run sees). Runs ar
 structure of arrays, ``lanes`` runs per group on the innermost index, so the plant arithmetic of a
 group is one SIMD loop per matrix entry; only the non-zero entries of A and B (the union over the
 batch: block-diagonal or sparse plants cost what they hold) are multiplied. The robust (3.16),
-robust optimal (4.19)-(4.20) and robust adaptive (5.5)-(5.8) laws run across lanes too (lanes
-innermost, the single-run kernel's sums in the same order); every other controller's kernel runs
-per lane on that lane's row of the parameter and state arrays (the same kernel the single-run
-engine inlines).
+robust optimal (4.19)-(4.20), robust adaptive (5.5)-(5.8) and MacKunis (3.35) laws run across
+lanes too (lanes innermost, the single-run kernel's sums in the same order); every other
+controller's kernel runs per lane on that lane's row of the parameter and state arrays (the same
+kernel the single-run engine inlines).
 
 Nothing is recorded per step: the kernel accumulates, per run, the sums of e, e^2, |e| over the
 steady-state window, u, u^2, max |u| and the quadratic index, from which :func:`finish_metrics`
@@ -31,6 +31,7 @@ from numba import njit
 
 from risefly.controllers.adaptive import adaptive_params_at, adaptive_state_at
 from risefly.controllers.dispatch import controller_step
+from risefly.controllers.mackunis import mackunis_params_at, mackunis_state_at
 from risefly.controllers.optimal import optimal_params_at
 from risefly.controllers.robust import robust_params_at, robust_state_at
 from risefly.engine.kernel import RECORD_ROW, _nl, _row, _row_at, _row_of, run_loop
@@ -204,6 +205,53 @@ def _optimal_lanes(cp, e, u, L):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _learning_lanes(cp, cs, P, S, first, dt, e, D, Lam, f, u, de, le, acc, L):
+    """:func:`risefly.controllers.learning.learning_feedforward` (5.7)/(6.12), lanes innermost.
+
+    ``e``, ``D``, ``Lam``, ``f``, ``u``: (., L) views of the error, gains, features and output;
+    ``first``: 1 on a lane's first sample; ``P``, ``S`` the controller's offsets (its learning
+    fields among them), the block rows read from lane 0. The same sums in the same order.
+    """
+    m = e.shape[0]
+    nb = P.nb
+    q = f.shape[0]
+    p = nb * q
+    for ll in range(L):
+        if first[ll] != 0.0:
+            for j in range(p):
+                cs[S.G + j, ll] = 0.0
+            for i in range(m):
+                cs[S.Xi + i, ll] = 0.0
+    for i in range(m):
+        for ll in range(L):
+            u[i, ll] -= D[i, ll] * cs[S.Xi + i, ll]
+    # one pass per block: G_k, psi_hat_k = Proj(Gamma G_k), and Xi_{k+1} = Xi_k + dt Y_k psi_hat_k
+    for b in range(nb):
+        i = int(cp[P.rows + b, 0])
+        for ll in range(L):
+            f0 = first[ll] != 0.0
+            de[ll] = 0.0 if f0 else e[i, ll] - cs[S.e_prev + i, ll]
+            le[ll] = 0.0 if f0 else dt * Lam[i, ll] * cs[S.e_prev + i, ll]
+            acc[ll] = 0.0
+        for l in range(q):
+            k = b * q + l
+            for ll in range(L):
+                fl = f[l, ll]
+                g = cs[S.G + k, ll] + fl * de[ll] + cs[S.f_prev + l, ll] * le[ll]
+                cs[S.G + k, ll] = g
+                lim = cp[P.bound + k, ll]
+                acc[ll] += fl * min(max(cp[P.Gamma + k, ll] * g, -lim), lim)
+        for ll in range(L):
+            cs[S.Xi + i, ll] += dt * acc[ll]
+    for l in range(q):
+        for ll in range(L):
+            cs[S.f_prev + l, ll] = f[l, ll]
+    for i in range(m):
+        for ll in range(L):
+            cs[S.e_prev + i, ll] = e[i, ll]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
 def _adaptive_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
     """The robust adaptive law (5.5)-(5.8) of :func:`risefly.controllers.adaptive.adaptive_step`, lanes innermost.
 
@@ -222,8 +270,6 @@ def _adaptive_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
         first[ll] = cs[S.started, ll] == 0.0
     _robust_lanes(cp, cs, dt, e, u, L)
     q = m + P.npairs
-    nb = P.nb
-    p = nb * q
     for j in range(m):
         for ll in range(L):
             a = 0.0
@@ -234,39 +280,61 @@ def _adaptive_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
         v = ref[n + int(c0[P.pair_k + t_])]
         for ll in range(L):
             cs[S.sigma + m + t_, ll] = v
+    _learning_lanes(cp, cs, P, S, first, dt, e, cp[P.D : P.D + m], cp[P.Lambda : P.Lambda + m],
+                    cs[S.sigma : S.sigma + q], u, de, le, acc, L)  # fmt: skip
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _mackunis_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
+    """The MacKunis (2009) law (3.35) of :func:`risefly.controllers.mackunis.mackunis_step`, lanes innermost.
+
+    e_M = -e, the learning term int Y_A theta_hat_A by :func:`_learning_lanes` (D = -I, alpha),
+    then the inversion Omega_hat^-1 [...] with the single-run kernel's sums in the same order.
+    ``first``, ``de``, ``le``, ``acc``: (L,) scratch; dimensions and block rows read from lane 0.
+    """
+    m = e.shape[0]
+    n = ref.shape[0] // 3
+    q = 2 * n
+    P = mackunis_params_at(cp[:, 0], m, n)
+    S = mackunis_state_at(cs[:, 0], m, P.nb, n)
     for ll in range(L):
-        if first[ll] != 0.0:
-            for j in range(p):
-                cs[S.G + j, ll] = 0.0
-            for i in range(m):
-                cs[S.Xi + i, ll] = 0.0
+        first[ll] = cs[S.started, ll] == 0.0
     for i in range(m):
         for ll in range(L):
-            u[i, ll] -= cp[P.D + i, ll] * cs[S.Xi + i, ll]
-    # one pass per block: G_k, psi_hat_k = Proj(Gamma G_k), and Xi_{k+1} = Xi_k + dt Y_k psi_hat_k
-    for b in range(nb):
-        i = int(c0[P.rows + b])
+            cs[S.eM + i, ll] = -e[i, ll]
+            if first[ll] != 0.0:
+                cs[S.e0 + i, ll] = -e[i, ll]
+                cs[S.Iu + i, ll] = 0.0
+                cs[S.Iy + i, ll] = 0.0
+                cs[S.Is + i, ll] = 0.0
+    for ll in range(L):
+        cs[S.started, ll] = 1.0
+    for k in range(n):
+        v = ref[k]
+        w = ref[n + k]
         for ll in range(L):
-            f0 = first[ll] != 0.0
-            de[ll] = 0.0 if f0 else e[i, ll] - cs[S.e_prev + i, ll]
-            le[ll] = 0.0 if f0 else dt * cp[P.Lambda + i, ll] * cs[S.e_prev + i, ll]
-            acc[ll] = 0.0
-        for l in range(q):
-            k = b * q + l
-            for ll in range(L):
-                fl = cs[S.sigma + l, ll]
-                g = cs[S.G + k, ll] + fl * de[ll] + cs[S.f_prev + l, ll] * le[ll]
-                cs[S.G + k, ll] = g
-                lim = cp[P.bound + k, ll]
-                acc[ll] += fl * min(max(cp[P.Gamma + k, ll] * g, -lim), lim)
-        for ll in range(L):
-            cs[S.Xi + i, ll] += dt * acc[ll]
-    for l in range(q):
-        for ll in range(L):
-            cs[S.f_prev + l, ll] = cs[S.sigma + l, ll]
+            cs[S.f + k, ll] = v
+            cs[S.f + n + k, ll] = w
     for i in range(m):
         for ll in range(L):
-            cs[S.e_prev + i, ll] = e[i, ll]
+            cs[S.ff + i, ll] = 0.0
+    _learning_lanes(cp, cs, P, S, first, dt, cs[S.eM : S.eM + m], cp[P.minus_ones : P.minus_ones + m],
+                    cp[P.alpha : P.alpha + m], cs[S.f : S.f + q], cs[S.ff : S.ff + m], de, le, acc, L)  # fmt: skip
+    for i in range(m):
+        for ll in range(L):
+            a = 0.0
+            for j in range(m):
+                bracket = cp[P.ks1 + j, ll] * (cs[S.eM + j, ll] - cs[S.e0 + j, ll]) + cs[S.Iy + j, ll] \
+                    + cs[S.Is + j, ll] + cs[S.ff + j, ll]  # fmt: skip
+                a += cp[P.Omega_inv + i * m + j, ll] * bracket
+            u[i, ll] = -cp[P.alpha + i, ll] * cs[S.Iu + i, ll] + a
+    for i in range(m):
+        for ll in range(L):
+            ei = cs[S.eM + i, ll]
+            s = 1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)
+            cs[S.Iu + i, ll] += dt * u[i, ll]
+            cs[S.Iy + i, ll] += dt * cp[P.alpha + i, ll] * cp[P.ks1 + i, ll] * ei
+            cs[S.Is + i, ll] += dt * cp[P.beta + i, ll] * s
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=FAST)
@@ -313,7 +381,8 @@ def run_batch(
     ``ym_tab[k]`` and signals ``sig_tab[k]`` (read when ``reads_ref``), limits, Q and R diagonals.
     ``k_tail``: first sample of the steady-state window. ``lanes_law``: 1 runs the robust law
     across lanes (:func:`_robust_lanes`), 2 the robust optimal law (then :func:`_optimal_lanes`), 3 the
-    robust adaptive law (:func:`_adaptive_lanes`), 0 calls the controller's kernel lane by lane.
+    robust adaptive law (:func:`_adaptive_lanes`), 4 MacKunis' (:func:`_mackunis_lanes`), 0 calls the
+    controller's kernel lane by lane.
     """
     R_ = x0.shape[0]
     n = x0.shape[1]
@@ -433,6 +502,8 @@ def run_batch(
                 _optimal_lanes(cpT, e, uc, L)
             elif lanes_law == 3:
                 _adaptive_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
+            elif lanes_law == 4:
+                _mackunis_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
             else:
                 ref = sig_tab[k]
                 for ll in range(L):
