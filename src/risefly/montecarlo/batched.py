@@ -7,10 +7,10 @@ single-run engine itself (bit for bit the values every single run sees). Runs ar
 structure of arrays, ``lanes`` runs per group on the innermost index, so the plant arithmetic of a
 group is one SIMD loop per matrix entry; only the non-zero entries of A and B (the union over the
 batch: block-diagonal or sparse plants cost what they hold) are multiplied. The robust (3.16),
-robust optimal (4.19)-(4.20), robust adaptive (5.5)-(5.8) and MacKunis (3.35) laws run across
-lanes too (lanes innermost, the single-run kernel's sums in the same order); every other
-controller's kernel runs per lane on that lane's row of the parameter and state arrays (the same
-kernel the single-run engine inlines).
+robust optimal (4.19)-(4.20), robust adaptive (5.5)-(5.8), neural-network (6.5) and MacKunis
+(3.35) laws and the PID baseline run across lanes too (lanes innermost, the single-run kernel's
+sums in the same order); every other controller's kernel runs per lane on that lane's row of
+the parameter and state arrays (the same kernel the single-run engine inlines).
 
 Nothing is recorded per step: the kernel accumulates, per run, the sums of e, e^2, |e| over the
 steady-state window, u, u^2, max |u| and the quadratic index, from which :func:`finish_metrics`
@@ -31,8 +31,11 @@ from numba import njit
 
 from risefly.controllers.adaptive import adaptive_params_at, adaptive_state_at
 from risefly.controllers.dispatch import controller_step
+from risefly.controllers.learning import tanh_fast
 from risefly.controllers.mackunis import mackunis_params_at, mackunis_state_at
+from risefly.controllers.neural import neural_params_at, neural_state_at
 from risefly.controllers.optimal import optimal_params_at
+from risefly.controllers.pid import pid_params_at, pid_state_at
 from risefly.controllers.robust import robust_params_at, robust_state_at
 from risefly.engine.kernel import RECORD_ROW, _nl, _row, _row_at, _row_of, run_loop
 from risefly.jit import FAST
@@ -205,6 +208,38 @@ def _optimal_lanes(cp, e, u, L):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _pid_lanes(cp, cs, dt, e, y, ym, u, L):
+    """The PID rate law of :func:`risefly.controllers.pid.pid_step`, lanes innermost (the same expressions)."""
+    m = e.shape[0]
+    P = pid_params_at(cp, m)
+    S = pid_state_at(cs, m)
+    for ll in range(L):
+        if cs[S.started, ll] == 0.0:
+            for i in range(m):
+                cs[S.I + i, ll] = 0.0
+                cs[S.y_prev + i, ll] = y[i, ll]
+                cs[S.v + i, ll] = 0.0
+            cs[S.started, ll] = 1.0
+    for i in range(m):
+        for ll in range(L):
+            a = dt / (cp[P.tau_d, ll] + dt)
+            umax = cp[P.u_max + i, ll]
+            err = -e[i, ll]
+            raw = -(y[i, ll] - cs[S.y_prev + i, ll]) / dt
+            v = cs[S.v + i, ll] + a * (raw - cs[S.v + i, ll])
+            integ = cs[S.I + i, ll]
+            core = cp[P.Kp + i, ll] * err + integ + cp[P.Kd + i, ll] * v + cp[P.Kff + i, ll] * ym[i]
+            out = min(max(core, -umax), umax)
+            u[i, ll] = cp[P.D + i, ll] * out
+            saturated_same_way = (core >= umax and err > 0.0) or (core <= -umax and err < 0.0)
+            imax = cp[P.i_max + i, ll]
+            stepped = min(max(integ + dt * cp[P.Ki + i, ll] * err, -imax), imax)
+            cs[S.I + i, ll] = integ if saturated_same_way else stepped
+            cs[S.y_prev + i, ll] = y[i, ll]
+            cs[S.v + i, ll] = v
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
 def _learning_lanes(cp, cs, P, S, first, dt, e, D, Lam, f, u, de, le, acc, L):
     """:func:`risefly.controllers.learning.learning_feedforward` (5.7)/(6.12), lanes innermost.
 
@@ -280,6 +315,30 @@ def _adaptive_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
         v = ref[n + int(c0[P.pair_k + t_])]
         for ll in range(L):
             cs[S.sigma + m + t_, ll] = v
+    _learning_lanes(cp, cs, P, S, first, dt, e, cp[P.D : P.D + m], cp[P.Lambda : P.Lambda + m],
+                    cs[S.sigma : S.sigma + q], u, de, le, acc, L)  # fmt: skip
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _neural_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
+    """The neural-network law (6.5), (6.11)-(6.13) of :func:`risefly.controllers.neural.neural_step`, lanes innermost.
+
+    The robust bracket by :func:`_robust_lanes`, sigma(x_d) (6.11) (the reference signals are the
+    same in every lane), then :func:`_learning_lanes`. ``first``, ``de``, ``le``, ``acc``: (L,)
+    scratch; dimensions and block rows read from lane 0.
+    """
+    m = e.shape[0]
+    n = ref.shape[0] // 3
+    q = 3 * n
+    P = neural_params_at(cp[:, 0], m, n)
+    S = neural_state_at(cs[:, 0], m, P.nb, n)
+    for ll in range(L):
+        first[ll] = cs[S.started, ll] == 0.0
+    _robust_lanes(cp, cs, dt, e, u, L)
+    for k in range(q):
+        v = tanh_fast(ref[k])
+        for ll in range(L):
+            cs[S.sigma + k, ll] = v
     _learning_lanes(cp, cs, P, S, first, dt, e, cp[P.D : P.D + m], cp[P.Lambda : P.Lambda + m],
                     cs[S.sigma : S.sigma + q], u, de, le, acc, L)  # fmt: skip
 
@@ -381,8 +440,9 @@ def run_batch(
     ``ym_tab[k]`` and signals ``sig_tab[k]`` (read when ``reads_ref``), limits, Q and R diagonals.
     ``k_tail``: first sample of the steady-state window. ``lanes_law``: 1 runs the robust law
     across lanes (:func:`_robust_lanes`), 2 the robust optimal law (then :func:`_optimal_lanes`), 3 the
-    robust adaptive law (:func:`_adaptive_lanes`), 4 MacKunis' (:func:`_mackunis_lanes`), 0 calls the
-    controller's kernel lane by lane.
+    robust adaptive law (:func:`_adaptive_lanes`), 4 MacKunis' (:func:`_mackunis_lanes`), 5 the neural
+    network robust law (:func:`_neural_lanes`), 6 PID (:func:`_pid_lanes`), 0 calls the controller's
+    kernel lane by lane.
     """
     R_ = x0.shape[0]
     n = x0.shape[1]
@@ -504,6 +564,10 @@ def run_batch(
                 _adaptive_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
             elif lanes_law == 4:
                 _mackunis_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
+            elif lanes_law == 5:
+                _neural_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
+            elif lanes_law == 6:
+                _pid_lanes(cpT, csT, dt, e, y, ym, uc, L)
             else:
                 ref = sig_tab[k]
                 for ll in range(L):
