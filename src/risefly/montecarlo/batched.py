@@ -8,9 +8,10 @@ structure of arrays, ``lanes`` runs per group on the innermost index, so the pla
 group is one SIMD loop per matrix entry; only the non-zero entries of A and B (the union over the
 batch: block-diagonal or sparse plants cost what they hold) are multiplied. The robust (3.16),
 robust optimal (4.19)-(4.20), robust adaptive (5.5)-(5.8), neural-network (6.5) and MacKunis
-(3.35) laws and the PID baseline run across lanes too (lanes innermost, the single-run kernel's
-sums in the same order); every other controller's kernel runs per lane on that lane's row of
-the parameter and state arrays (the same kernel the single-run engine inlines).
+(3.35) laws and the PID and LQR baselines run across lanes too (lanes innermost, the single-run
+kernel's sums in the same order); every other controller's kernel (the self-tuning law) runs per
+lane on that lane's row of the parameter and state arrays (the same kernel the single-run engine
+inlines).
 
 Nothing is recorded per step: the kernel accumulates, per run, the sums of e, e^2, |e| over the
 steady-state window, u, u^2, max |u| and the quadratic index, from which :func:`finish_metrics`
@@ -32,6 +33,7 @@ from numba import njit
 from risefly.controllers.adaptive import adaptive_params_at, adaptive_state_at
 from risefly.controllers.dispatch import controller_step
 from risefly.controllers.learning import tanh_fast
+from risefly.controllers.lqr import lqr_params_at, lqr_state_at
 from risefly.controllers.mackunis import mackunis_params_at, mackunis_state_at
 from risefly.controllers.neural import neural_params_at, neural_state_at
 from risefly.controllers.optimal import optimal_params_at
@@ -240,6 +242,38 @@ def _pid_lanes(cp, cs, dt, e, y, ym, u, L):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
+def _lqr_lanes(cp, cs, dt, e, ref, x, u, acc, L):
+    """The oracle LQR servo of :func:`risefly.controllers.lqr.lqr_step`, lanes innermost.
+
+    ``x`` (n, L) the plant states; the single-run kernel's sums over j in the same order.
+    ``acc``: (L,) scratch; the state dimension read from lane 0.
+    """
+    m = e.shape[0]
+    P = lqr_params_at(cp[:, 0], m)
+    S = lqr_state_at(cs, m)
+    n = P.n
+    for ll in range(L):
+        cs[S.started, ll] = 1.0
+    for i in range(m):
+        for ll in range(L):
+            acc[ll] = 0.0
+        for j in range(n):
+            rj = ref[j]
+            rdj = ref[n + j]
+            for ll in range(L):
+                a = acc[ll] - cp[P.Kx + i * n + j, ll] * (x[j, ll] - rj)
+                acc[ll] = a + (cp[P.F1 + i * n + j, ll] * rdj - cp[P.F2 + i * n + j, ll] * rj)
+        for j in range(m):
+            for ll in range(L):
+                acc[ll] -= cp[P.Kxi + i * m + j, ll] * cs[S.xi + j, ll]
+        for ll in range(L):
+            u[i, ll] = acc[ll]
+    for i in range(m):
+        for ll in range(L):
+            cs[S.xi + i, ll] += dt * e[i, ll]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always", fastmath=FAST)
 def _learning_lanes(cp, cs, P, S, first, dt, e, D, Lam, f, u, de, le, acc, L):
     """:func:`risefly.controllers.learning.learning_feedforward` (5.7)/(6.12), lanes innermost.
 
@@ -441,8 +475,8 @@ def run_batch(
     ``k_tail``: first sample of the steady-state window. ``lanes_law``: 1 runs the robust law
     across lanes (:func:`_robust_lanes`), 2 the robust optimal law (then :func:`_optimal_lanes`), 3 the
     robust adaptive law (:func:`_adaptive_lanes`), 4 MacKunis' (:func:`_mackunis_lanes`), 5 the neural
-    network robust law (:func:`_neural_lanes`), 6 PID (:func:`_pid_lanes`), 0 calls the controller's
-    kernel lane by lane.
+    network robust law (:func:`_neural_lanes`), 6 PID (:func:`_pid_lanes`), 7 LQR (:func:`_lqr_lanes`),
+    0 calls the controller's kernel lane by lane.
     """
     R_ = x0.shape[0]
     n = x0.shape[1]
@@ -568,6 +602,8 @@ def run_batch(
                 _neural_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
             elif lanes_law == 6:
                 _pid_lanes(cpT, csT, dt, e, y, ym, uc, L)
+            elif lanes_law == 7:
+                _lqr_lanes(cpT, csT, dt, e, sig_tab[k], x, uc, lacc, L)
             else:
                 ref = sig_tab[k]
                 for ll in range(L):

@@ -23,7 +23,7 @@ from risefly.montecarlo.uncertainty import UncertaintyModel, check_requirements,
 from risefly.scenario import Scenario, build_controller, load_scenario
 
 #: Controller kind -> the law the batched kernel runs across lanes (0: the kernel lane by lane).
-_LANES_LAW = {1: 1, 2: 2, 3: 3, 4: 5, 5: 6, 7: 4}
+_LANES_LAW = {1: 1, 2: 2, 3: 3, 4: 5, 5: 6, 6: 7, 7: 4}
 
 #: Smallest chunk the runner accepts (scheduler overhead stays below 0.1 % of the work).
 MIN_CHUNK = 1000
