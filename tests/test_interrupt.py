@@ -32,7 +32,15 @@ def _swallowed_ctrl_c() -> bool:
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 
 
-def test_a_swallowed_ctrl_c_is_still_honoured_at_the_next_check():
+@pytest.fixture()
+def ctrl_c_enabled():
+    """SIGINT handled as in an interactive session, whatever the disposition this test process inherited."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_a_swallowed_ctrl_c_is_still_honoured_at_the_next_check(ctrl_c_enabled):
     with interrupt.catching():
         assert not interrupt.requested()
         interrupt.check()  # nothing pending: no raise
@@ -43,7 +51,20 @@ def test_a_swallowed_ctrl_c_is_still_honoured_at_the_next_check():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
-def test_reproduce_stops_on_a_swallowed_ctrl_c(tmp_path):
+def test_an_ignored_sigint_stays_ignored():
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as under nohup or in a background job
+    try:
+        with interrupt.catching():
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+            interrupt.check()  # no raise: nothing was requested
+            assert not interrupt.requested()
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def test_reproduce_stops_on_a_swallowed_ctrl_c(tmp_path, ctrl_c_enabled):
     out = tmp_path / "report"
     with interrupt.catching():
         assert _swallowed_ctrl_c()

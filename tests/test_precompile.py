@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 from risefly.precompile import is_current, precompile
+from signal_util import sigint_as_in_a_terminal
 
 # Runs every engine path in a fresh process and reports numba's cache statistics per dispatcher.
 _PROBE = r"""
@@ -51,3 +55,32 @@ def test_cli_precompile_json_and_bad_jobs():
                          text=True, timeout=60)  # fmt: skip
     assert bad.returncode == 2
     assert bad.stderr.strip().count("\n") == 0 and "--jobs must be at least 1" in bad.stderr
+
+
+def _workers_of(parent: int | None) -> list[int]:
+    """Live precompile worker processes whose parent is ``parent`` (None: any parent)."""
+    found = []
+    for d in Path("/proc").glob("[0-9]*"):
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, ValueError, IndexError):
+            continue
+        if "risefly.precompile --worker" in cmd and parent in (None, ppid) and state != "Z":
+            found.append(int(d.name))
+    return found
+
+
+def test_ctrl_c_stops_precompile_and_its_workers():
+    proc = subprocess.Popen([sys.executable, "-m", "risefly.cli", "precompile", "--force"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=sigint_as_in_a_terminal)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while len(workers := _workers_of(proc.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert len(workers) == 2, "the two workers never started"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "risefly: interrupted" in err and "Traceback" not in err
+    assert not set(workers) & set(_workers_of(None))  # killed and reaped, not left running as orphans

@@ -13,6 +13,7 @@ from risefly.models import builtin_plant
 from risefly.report import reproduce
 from risefly.studies import Cell, load_catalog, perturbed_plants
 from risefly.studies.robustness import relative_rms_score
+from signal_util import sigint_as_in_a_terminal
 
 #: Every figure of Chapters 3-7 (all come from simulation, or from Sgn/tanh for Fig. 3.14).
 THESIS_FIGURES = (
@@ -309,12 +310,16 @@ def test_ctrl_c_on_the_real_command(tmp_path):
     import sys
     import time
 
+    from risefly.precompile import precompile
+
+    precompile(groups=("simulate", "batched"))  # so the SIGINT lands in the studies, not in that first step
     out = tmp_path / "report"
     proc = subprocess.Popen(
         [sys.executable, "-m", "risefly.cli", "reproduce", "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=sigint_as_in_a_terminal,
     )
     time.sleep(6.0)  # well inside the run (a warm full run takes ~45 s)
     proc.send_signal(signal.SIGINT)

@@ -23,6 +23,7 @@ from risefly.metrics import compute_metrics
 from risefly.rig.log import read_log
 from risefly.rig.replay import replay
 from risefly.scenario import load_scenario
+from signal_util import sigint_as_in_a_terminal
 
 CONTROLLERS = ("robust", "robust_optimal", "robust_adaptive", "nn_robust")
 
@@ -92,7 +93,8 @@ def test_ctrl_c_during_the_emulated_rig_study_stops_reproduce(tmp_path):
 
     out = tmp_path / "report"
     cmd = [sys.executable, "-m", "risefly.cli", "reproduce", "--out", str(out), "--only", "7.2-emulated-rig"]
-    proc = subprocess.Popen([*cmd, "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([*cmd, "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=sigint_as_in_a_terminal)  # fmt: skip
     time.sleep(4.0)  # inside the study's lockstep rig runs (20 s of rig time per controller)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)

@@ -9,6 +9,7 @@ from risefly.scenario import load_scenario
 from risefly.studies import load_catalog, perturbed_plants
 from risefly.studies.robustness import relative_rms_score, robustness_runs, robustness_sweep
 from risefly.studies.table_7_2 import TABLE_7_2_METRICS, table_7_2_batched, table_7_2_runs
+from signal_util import sigint_as_in_a_terminal
 
 
 @pytest.mark.parametrize("study_id", ["beyond-robustness-osprey", "beyond-robustness-twin-rotor"])
@@ -97,7 +98,8 @@ def test_ctrl_c_stops_reproduce_inside_the_batched_robustness_study(tmp_path):
 
     out = tmp_path / "report"
     cmd = [sys.executable, "-m", "risefly.cli", "reproduce", "--only", "beyond-robustness-osprey", "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=sigint_as_in_a_terminal)  # fmt: skip
     time.sleep(5.0)  # inside the study: 70,000 runs take minutes
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGINT)

@@ -37,12 +37,19 @@ def check() -> None:
 
 @contextmanager
 def catching() -> Iterator[None]:
-    """Record every SIGINT for :func:`check` while the block runs (main thread only; elsewhere a no-op)."""
+    """Record every SIGINT for :func:`check` while the block runs (main thread only; elsewhere a no-op).
+
+    A process started with SIGINT ignored (``nohup``, a background job of a non-interactive shell)
+    keeps ignoring it, as Python itself does at start-up.
+    """
     global _requested
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     _requested = False
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        yield
+        return
     old = signal.signal(signal.SIGINT, _on_sigint)
     try:
         yield

@@ -209,21 +209,26 @@ def _in_workers(todo: tuple[str, ...], jobs: int) -> dict[str, dict[str, float]]
         lanes[-2] += lanes.pop()
     if len(lanes) == 1:
         return run_groups(tuple(lanes[0]))
-    procs = [
-        subprocess.Popen([sys.executable, "-m", "risefly.precompile", "--worker", ",".join(lane)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-        for lane in lanes
-    ]
+    procs: list[subprocess.Popen] = []
     results: dict[str, dict[str, float]] = {}
     failed = []
-    for lane, p in zip(lanes, procs, strict=True):
-        out, err = p.communicate()
-        if p.returncode != 0:
-            last = (err.strip().splitlines() or ["no output"])[-1]
-            failed.append(f"lane {'+'.join(lane)}: {last}")
-            continue
-        line = [ln for ln in out.splitlines() if ln.startswith(_MARK)][-1]  # JSBSim also prints on stdout
-        results.update(json.loads(line[len(_MARK) :]))
+    try:
+        for lane in lanes:
+            procs.append(subprocess.Popen([sys.executable, "-m", "risefly.precompile", "--worker", ",".join(lane)],
+                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))  # fmt: skip
+        for lane, p in zip(lanes, procs, strict=True):
+            out, err = p.communicate()
+            if p.returncode != 0:
+                last = (err.strip().splitlines() or ["no output"])[-1]
+                failed.append(f"lane {'+'.join(lane)}: {last}")
+                continue
+            line = [ln for ln in out.splitlines() if ln.startswith(_MARK)][-1]  # JSBSim also prints on stdout
+            results.update(json.loads(line[len(_MARK) :]))
+    except BaseException:  # Ctrl-C or any failure here: no worker outlives the command
+        for p in procs:
+            p.kill()
+            p.wait()
+        raise
     if failed:
         raise RuntimeError("precompile failed: " + "; ".join(failed))
     return results
