@@ -147,11 +147,11 @@ def stamp_path() -> Path:
     return Path(cache) / "risefly-precompile.json" if cache else _PACKAGE / "__pycache__" / "risefly-precompile.json"
 
 
-def _done() -> set[str]:
-    """Groups already compiled for exactly these sources, numba, Python and cache location."""
+def _done(build: str | None = None) -> set[str]:
+    """Groups already compiled for ``build`` (default: these sources, numba, Python and cache location)."""
     try:
         note = json.loads(stamp_path().read_text())
-        return set(note["groups"]) if note["build"] == _build_id() else set()
+        return set(note["groups"]) if note["build"] == (build or _build_id()) else set()
     except (OSError, ValueError, KeyError, TypeError):
         return set()
 
@@ -185,7 +185,8 @@ def precompile(
     RuntimeError
         A worker failed (its last stderr line is in the message).
     """
-    done = set() if force else _done()
+    build = _build_id()  # hashes every source file: once per call
+    done = set() if force else _done(build)
     todo = tuple(g for g in GROUPS if g in groups and g not in done)
     if not todo:
         return {}
@@ -193,7 +194,7 @@ def precompile(
     results = run_groups(todo) if jobs == 1 else _in_workers(todo, jobs)
     try:  # a read-only install still ran the work; it just cannot remember it
         stamp_path().parent.mkdir(parents=True, exist_ok=True)
-        note = {"build": _build_id(), "groups": sorted(_done() | set(todo))}
+        note = {"build": build, "groups": sorted(_done(build) | set(todo))}
         tmp = stamp_path().with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(json.dumps(note))
         os.replace(tmp, stamp_path())
