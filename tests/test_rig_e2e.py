@@ -63,8 +63,9 @@ def test_realtime_500hz_20s_robust_tracks_and_replays(tmp_path):
     try:
         res = run_rig("twin_rotor_rig", emu.address, "--log", str(log), "--csv", "--json")
     finally:
-        emu.stop()
-    assert res.returncode == 0, res.stderr
+        events = emu.stop()
+    stalls = [e for e in events if e["ev"] == "stall"]  # the device's own lateness, for a failure's message
+    assert res.returncode == 0, (res.stderr, f"emulator stalls: {stalls[:10]}")
     out = json.loads(res.stdout)
     rms = math.sqrt(out["metrics"]["mse_mean"])
     sim = simulated_rms("robust")

@@ -43,3 +43,25 @@ def test_fan_disturbance_pushes_its_state():
         model.update_fan(k * 0.01, 0.01)
         model.advance_to((k + 1) * 0.01)
     assert model.x[3] > 0.05  # yaw rate driven by the fan with the motors at rest
+
+
+def test_serving_runs_without_the_garbage_collector_and_restores_it(tmp_path):
+    """A device has no GC pause: a full collection with numba loaded outlasts the host's silent-link limit."""
+    import gc
+
+    from risefly.rig.emulator import Emulator
+
+    scen, rig = load_rig("twin_rotor_rig")
+    emu = Emulator(scen, rig, record=str(tmp_path / "rec.jsonl"))  # no link: samples are taken, not sent
+    seen = []
+    event = emu.rec.event
+
+    def spy(**fields):
+        seen.append((gc.isenabled(), gc.get_freeze_count() > 0))
+        event(**fields)
+
+    emu.rec.event = spy
+    assert gc.isenabled()
+    emu.serve(duration=0.05)
+    assert seen and all(s == (False, True) for s in seen[:-1]), seen[:5]  # every event inside the loop
+    assert gc.isenabled() and gc.get_freeze_count() == 0

@@ -21,6 +21,7 @@ exactly one period: deterministic, faster than real time.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -422,9 +423,16 @@ class Emulator:
         """Serve until ``duration`` [s] passed or :meth:`stop` (SIGINT/SIGTERM)."""
         signal.signal(signal.SIGTERM, self.stop)
         signal.signal(signal.SIGINT, self.stop)
+        # hardware has no garbage collector: with numba loaded a full collection takes 20-90 ms here,
+        # long enough for the host to see a silent link; the serving loop only makes acyclic garbage
+        gc.collect()
+        gc.freeze()
+        gc.disable()
         try:
             (self._serve_lockstep if self.lockstep else self._serve_realtime)(duration)
         finally:
+            gc.enable()
+            gc.unfreeze()
             self.rec.event(
                 ev="end", t=time.monotonic_ns(), watchdog=self.tripped, applied=self.model.u.tolist(),
                 uart_dropped=self.uart_dropped,
@@ -455,6 +463,8 @@ class Emulator:
                 now = time.monotonic_ns()
             self._watchdog(now)
             if now >= next_sample:
+                if now - next_sample > 2 * period_ns:  # the device itself was late: say so in the record
+                    self.rec.event(ev="stall", t=now, late_ns=now - next_sample)
                 t = (next_sample - t0) * 1e-9
                 self.model.advance_to(t)
                 self.model.update_fan(t, self.period)
