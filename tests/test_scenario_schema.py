@@ -52,9 +52,9 @@ def test_editor_and_risefly_refuse_the_same_misspelling(schema):
         ("[limits.thrust]\nsaturaton = 1.0\n", "[limits.thrust]: unknown key 'saturaton' (did you mean 'saturation'?)"),
         ("[gust]\nonst = 1.0\n", "[gust]: unknown key 'onst' (did you mean 'onset'?)"),
         ("[metrix]\nQ = 1.0\n", "unknown key 'metrix' (did you mean 'metrics'?)"),
-        ("x0 = [1.0, \"a\", 0, 0, 0, 0, 0, 0]\n", "x0 entry 2 must be a number, got 'a'"),
+        ('x0 = [1.0, "a", 0, 0, 0, 0, 0, 0]\n', "x0 entry 2 must be a number, got 'a'"),
         ("plant = 5\n", "plant must be a string or a table, got 5"),
-        ("limits = \"yes\"\n", "limits must be true/false or a table, got 'yes'"),
+        ('limits = "yes"\n', "limits must be true/false or a table, got 'yes'"),
         ("[reference]\nu_m = [{ amplitude = 1.0 }]\n", "reference.u_m entry 1: missing key 'type'"),
     ],
 )

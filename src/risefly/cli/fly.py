@@ -24,9 +24,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``fly`` and its flags."""
     fl = subparsers.add_parser("fly", help="fly a controller on a JSBSim aircraft (trim, gains, default manoeuvre)")
     add_flight_condition(fl)
-    fl.add_argument(
-        "--controller", default="robust", help=controller_names(flyable=True)
-    )
+    fl.add_argument("--controller", default="robust", help=controller_names(flyable=True))
     fl.add_argument("--rate", type=float, default=100.0, help="controller rate [Hz] (default 100)")
     fl.add_argument("--substeps", type=int, default=10, help="JSBSim steps per control sample (default 10)")
     fl.add_argument("--horizon", type=float, default=25.0, help="flight length [s] (default 25)")

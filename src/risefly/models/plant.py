@@ -24,6 +24,7 @@ from risefly.validation import as_matrix, check_names
 
 __all__ = ["Gust", "NonlinearTerm", "Plant"]
 
+
 @dataclass(frozen=True)
 class Plant:
     """An uncertain aircraft model (2.1) with named, unit-annotated signals.

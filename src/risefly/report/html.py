@@ -166,20 +166,24 @@ def write_report(directory: Path, results: list[StudyResult], meta: dict[str, An
         chunk = [{"result": r, "tables": [_table_view(t) for t in r.tables]} for r in results if r.chapter == key]
         if chunk:
             chapters.append((key, heading, chunk))
-    page = _environment().get_template("report.html.j2").render(
-        meta={
-            "complete": bool(meta.get("complete")),
-            "note": str(meta.get("note", "")),
-            "total_s": float(meta.get("total_s", 0.0)),
-            "version": str(meta.get("version", "")),
-            "machine": str(meta.get("machine", "")),
-            "started": str(meta.get("started", "")),
-        },
-        ok=ok,
-        state="complete" if ok else ("INCOMPLETE" if not meta.get("complete") else "complete, with failures"),
-        tally=tally,
-        tolerance=TOLERANCE_PCT,
-        chapters=chapters,
+    page = (
+        _environment()
+        .get_template("report.html.j2")
+        .render(
+            meta={
+                "complete": bool(meta.get("complete")),
+                "note": str(meta.get("note", "")),
+                "total_s": float(meta.get("total_s", 0.0)),
+                "version": str(meta.get("version", "")),
+                "machine": str(meta.get("machine", "")),
+                "started": str(meta.get("started", "")),
+            },
+            ok=ok,
+            state="complete" if ok else ("INCOMPLETE" if not meta.get("complete") else "complete, with failures"),
+            tally=tally,
+            tolerance=TOLERANCE_PCT,
+            chapters=chapters,
+        )
     )
     (directory / "index.html").write_text(page, encoding="utf-8")
     return summary
