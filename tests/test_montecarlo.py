@@ -75,13 +75,22 @@ def test_batched_equals_single_run(tmp_path, controller):
     ]
     if controller == "robust":
         extra.append({"target": "gain.K", "distribution": "uniform", "lo": -0.2, "hi": 0.2, "mode": "relative"})
+    # sensor noise on two outputs (the controller reads y + v, the metrics the true y). Below the level
+    # that drives the rate-limited actuators into saturation: there (about 5e-3 rad/s here) a run is
+    # sensitive to its last bit (x0 (1 + 1e-15) moved one RMS error by 5 %, measured), and engines
+    # that sum in different orders agree in distribution only
+    extra.append({"target": "noise[roll_rate|yaw_rate]", "distribution": "uniform", "lo": 1e-4, "hi": 1e-3,
+                  "mode": "replace"})  # fmt: skip
     path = scenario_file(tmp_path, extra, horizon=6.0, **OPTIONS[controller])
     sweep = Sweep(SweepSpec(path, controller=controller, draws=1000))
-    values = sweep.model.values(sweep.chunk_normals(0)[:11])  # 11 runs: one full group of 8 lanes and a partial one
+    values = sweep.model.values(sweep.chunk_normals(0)[:11])  # a partial group: spare lanes repeat the last run
+    noise = [j for j, name in enumerate(sweep.model.names) if name.startswith("noise[")]
+    values[np.ix_([0, 9, 10], noise)] = 0.0  # noise-free runs in a noisy group (the last one fills the spares)
     cols = sweep.evaluate(values, threads=2)
     for r in range(values.shape[0]):
         rec, mt = single_run_metrics(sweep, values[r])
         assert_matches(cols, r, rec, mt)
+    assert "noise" in sweep.scenario_data(values[1]) and "noise" not in sweep.scenario_data(values[0])
 
 
 def test_batched_robust_tanh_equals_single_run(tmp_path):
@@ -182,7 +191,7 @@ def test_resume_refuses_another_sweep(tmp_path, capsys):
         ([{"target": "wing_area"}], [], "unknown parameter 'wing_area'"),
         ([{"target": "A", "distribution": "uniform", "lo": 0.3, "hi": -0.3}], [], "lo = 0.3 > hi = -0.3"),
         ([{"target": "gain.K", "distribution": "lognormal", "lo": 1, "hi": 2}], [], "unknown distribution"),
-        ([{"target": "noise"}], [], "sensor noise"),
+        ([{"target": "noise"}], [], "nominal std 0"),
         ([], ["--draws", "-5"], "draws must be a positive integer"),
         ([], ["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the Dask scheduler"),
     ],

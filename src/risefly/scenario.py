@@ -7,7 +7,7 @@ A scenario file (see ``src/risefly/scenarios/*.toml`` and the README) has top-le
 ``name``, ``description``, ``plant`` (a built-in name, a path to a plant TOML relative to the
 scenario file, or an inline table), ``x0`` (a list, or a table by state name with 0 for the rest),
 ``horizon``, ``dt``, ``integrator``, ``substeps``, and tables ``[reference]``, ``[controller]``,
-``[limits]``, ``[gust]``, ``[disturbance]``, ``[metrics]``.
+``[limits]``, ``[gust]``, ``[disturbance]``, ``[noise]`` (sensor noise, :mod:`risefly.noise`), ``[metrics]``.
 Its keys and kinds of value are declared in :mod:`risefly.scenario_schema` (``risefly schema``).
 """
 
@@ -32,6 +32,7 @@ from risefly.errors import InputError
 from risefly.models import PLANTS, Plant, builtin_plant
 from risefly.models.plant import Gust
 from risefly.montecarlo.truth import apply_true_plant
+from risefly.noise import SensorNoise
 from risefly.reference import ReferenceModel, builtin_reference, first_order_reference, signals_from_specs
 from risefly.scenario_schema import validate_scenario
 from risefly.validation import as_vector
@@ -263,6 +264,7 @@ def build_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
     plant = _plant(data, base_dir)
     reference = _reference(data.get("reference", {}), plant)
     dist = data.get("disturbance")
+    noise = data.get("noise")
     options = SimOptions(
         horizon=_number(data, "horizon", 10.0),
         dt=_number(data, "dt", 1e-3),
@@ -271,6 +273,7 @@ def build_scenario(data: dict[str, Any], base_dir: Path | None = None) -> Scenar
         limits=_limits(data.get("limits"), plant),
         disturbance=None if dist is None else Disturbance.from_mapping(dist, plant.states),
         divergence_bound=_number(data, "divergence_bound", 1e8),
+        noise=None if noise is None else SensorNoise.from_mapping(noise, plant.outputs),
     )
     controller = build_controller(data.get("controller", {}), plant)
     plant = apply_true_plant(data.get("true_plant"), plant)  # the controller keeps the design model

@@ -145,6 +145,13 @@ class DisturbanceTable(Table):
     states: dict[str, float] | UnsetType = UNSET
 
 
+class NoiseTable(Table):
+    """``[noise]``: white Gaussian sensor noise, ``std`` per output (one number, a list or by name), ``seed``."""
+
+    std: float | list[float] | dict[str, float] | UnsetType = UNSET
+    seed: int | UnsetType = UNSET
+
+
 class MetricsTable(Table):
     """``[metrics]``: diagonal weights Q, R of J (4.7)-(4.8)."""
 
@@ -173,6 +180,7 @@ class ScenarioFile(Table):
     limits: bool | LimitsTable | UnsetType = UNSET
     gust: GustTable | UnsetType = UNSET
     disturbance: DisturbanceTable | UnsetType = UNSET
+    noise: NoiseTable | UnsetType = UNSET
     metrics: MetricsTable | UnsetType = UNSET
     # read by risefly montecarlo, which checks their contents itself (risefly.montecarlo.uncertainty)
     uncertainty: dict[str, Any] | UnsetType = UNSET

@@ -102,6 +102,8 @@ _OVERRIDE_FLAGS = (
     "gain",
     "limits",
     "no_gust",
+    "noise",
+    "noise_seed",
 )
 
 
@@ -139,6 +141,13 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         ov["limits"] = {"apply": True}
     if args.no_gust:
         ov["gust"] = {"enabled": False}
+    if args.noise is not None or args.noise_seed is not None:
+        noise: dict[str, Any] = {}
+        if args.noise is not None:
+            noise["std"] = parse_floats(args.noise, "--noise")
+        if args.noise_seed is not None:
+            noise["seed"] = args.noise_seed
+        ov["noise"] = noise
     return ov
 
 

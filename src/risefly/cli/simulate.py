@@ -36,6 +36,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     sim.add_argument("--sign", choices=["sgn", "tanh"], help="Sgn(e) or tanh(k e) in the RISE term")
     sim.add_argument("--limits", action="store_true", help="apply the actuator limits (Table 3.1 / 3.4)")
     sim.add_argument("--no-gust", action="store_true", help="remove the 1-cos gust of (2.9)")
+    sim.add_argument(
+        "--noise",
+        metavar="STD[,STD...]",
+        help="white Gaussian sensor noise: one standard deviation for every output or one per output "
+        "(output units); the controller sees it, the metrics use the true output",
+    )
+    sim.add_argument("--noise-seed", type=int, metavar="N", help="seed of the sensor noise (default 0)")
     sim.add_argument("--out", help="directory for time series (.npz, .csv, .mat), metrics.json and figures")
     sim.add_argument(
         "--record-every",

@@ -18,6 +18,7 @@ from risefly.engine.plant_arrays import plant_arrays
 from risefly.errors import InputError
 from risefly.metrics import SS_WINDOW_S
 from risefly.models.plant import Plant
+from risefly.noise import SensorNoise
 from risefly.record import SimulationRecord
 from risefly.reference import ReferenceModel
 from risefly.validation import as_vector, positive_scalar
@@ -49,6 +50,9 @@ class SimOptions:
         Record every k-th sample only (the metrics still see every sample, streamed in the loop).
     record : bool
         False: no time series at all, metrics only; memory then does not grow with the horizon.
+    noise : SensorNoise or None
+        White Gaussian noise on the measured outputs (:mod:`risefly.noise`): the controller sees
+        it, the record and the metrics keep the true output C x.
     """
 
     horizon: float = 10.0
@@ -60,6 +64,7 @@ class SimOptions:
     divergence_bound: float = 1e8
     record_every: int = 1
     record: bool = True
+    noise: SensorNoise | None = None
 
     def __post_init__(self) -> None:
         positive_scalar(self.horizon, "horizon")
@@ -208,6 +213,8 @@ def simulate(
     dist = opt.disturbance
     if dist is not None and dist.vector.size != plant.n:
         raise InputError(f"disturbance vector has {dist.vector.size} entries, plant has {plant.n} states")
+    if opt.noise is not None and opt.noise.std.size != plant.p:
+        raise InputError(f"noise std has {opt.noise.std.size} entries, plant has {plant.p} outputs")
     N = opt.n_steps + 1
     n, m = plant.n, plant.m
     dims = {"n": n, "m": m}
@@ -222,7 +229,8 @@ def simulate(
     else:
         limits = (True, opt.limits.saturation, opt.limits.rate)
     nl = (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient)
-    plant_arg = (cp.A, cp.B, cp.C, nl, (cp.gust_vector, cp.gust_params))
+    sensor = (np.zeros(m), 0) if opt.noise is None else opt.noise.kernel_argument()
+    plant_arg = (cp.A, cp.B, cp.C, nl, (cp.gust_vector, cp.gust_params), sensor)
     dist_arg = None if dist is None else (dist.vector, np.array([dist.start, dist.stop]))
     signals = np.empty(0) if controller.reads & {"x_m", "x"} else None
     tag, params, second = kind_tag(controller.kind), controller.params(), controller.reads_second_derivative

@@ -20,6 +20,7 @@ import numpy as np
 from risefly.controllers.dispatch import controller_step
 from risefly.controllers.layout import Field, Layout
 from risefly.jit import kernel, loop
+from risefly.noise import noise_sample
 
 #: One row of the record, per sample t_k: the only definition of its columns.
 RECORD_ROW = Layout(
@@ -27,7 +28,7 @@ RECORD_ROW = Layout(
     [
         Field("x", "n", "plant state"),
         Field("x_m", "n", "reference-model state"),
-        Field("y", "m", "measured output"),
+        Field("y", "m", "plant output C x (without the sensor noise the controller saw)"),
         Field("y_m", "m", "reference output"),
         Field("u", "m", "applied input (after the actuator limits)"),
         Field("u_cmd", "m", "commanded input (the controller's output)"),
@@ -190,8 +191,10 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
 
     Arguments are grouped as :func:`_derivative`'s:
 
-    - ``plant`` = (A, B, C, nl, gust), ``nl`` = (state, of, function, coefficient) arrays,
-      ``gust`` = (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]);
+    - ``plant`` = (A, B, C, nl, gust, sensor), ``nl`` = (state, of, function, coefficient) arrays,
+      ``gust`` = (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]),
+      ``sensor`` = (std, seed): the controller reads y + v, e + v with v of :mod:`risefly.noise`
+      (a runtime switch: all std 0 is off); record, metrics and bounds use the true y;
     - ``dist`` None or (vector, [start, stop]) (type-level: None is pruned at compile time);
     - ``reference`` = (A_m, B_m, um_table): u_m on the integration grid from global row ``base``;
     - ``controller`` = (kind tag, params, state, second): the state is copied into the work
@@ -217,7 +220,7 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     -------
     (count, status, signal) : samples run so far (k + 1), status code, index of the offending signal.
     """
-    A, B, C, nl, gust = plant
+    A, B, C, nl, gust, sensor = plant
     Am, Bm, um_table = reference
     kind, cparams, cstate, second = controller
     rk4, dt, substeps, bound, limits, span = options
@@ -233,7 +236,7 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     # inside one buffer it cannot happen
     # (4 KiB for the adaptive controller on the Osprey, its largest state).
     ns = cstate.shape[0]
-    W = np.zeros(15 * n + 5 * m + q + ns)
+    W = np.zeros(15 * n + 7 * m + q + ns)
     x, o = _take(W, 0, n)  # W[:rw] is the record row (RECORD_ROW): x, x_m, y, y_m, u, u_cmd
     xm, o = _take(W, o, n)
     y, o = _take(W, o, m)
@@ -253,6 +256,8 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     m4, o = _take(W, o, n)
     sig, o = _take(W, o, 3 * n)
     e, o = _take(W, o, m)
+    yn, o = _take(W, o, m)  # y and e as the noisy sensor gives them to the controller
+    en, o = _take(W, o, m)
     um_dot, o = _take(W, o, q)
     cs, o = _take(W, o, ns)
     x[:] = carry[:n]
@@ -266,6 +271,12 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     per = 2 * substeps if rk4 else substeps
     gust_on = gust[1][0] != 0.0
     lim_on, u_sat, u_rate = limits
+    noise_std, noise_seed = sensor
+    noisy = False
+    for i in range(m):
+        noisy = noisy or noise_std[i] != 0.0
+    cy = yn if noisy else y  # what the controller reads
+    ce = en if noisy else e
     xm_dot = sig[n : 2 * n]
     plant_f = (A, B, nl, gust, gust_on)
     reference_f = (Am, Bm, um_table)  # built once: a tuple built per sample costs refcount traffic
@@ -281,6 +292,10 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
             y[i] = _row(C, i, x)
             ym[i] = _row(C, i, xm)
             e[i] = y[i] - ym[i]
+        if noisy:
+            for i in range(m):
+                yn[i] = y[i] + noise_sample(noise_seed, k, i, m, noise_std[i])
+                en[i] = yn[i] - ym[i]
         if signals is not None:
             r0 = k * per - base
             rp = (k - 1) * per - base if k > 0 else r0
@@ -292,9 +307,9 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
                     um_dot[j] = (um_table[r0, j] - um_table[rp, j]) * inv_dt
                 for i in range(n):
                     sig[2 * n + i] = _row_at(Am, i, sig, n) + _row(Bm, i, um_dot)
-            controller_step(kind, cparams, cs, t, dt, e, y, ym, sig, x, ucmd)
+            controller_step(kind, cparams, cs, t, dt, ce, cy, ym, sig, x, ucmd)
         else:
-            controller_step(kind, cparams, cs, t, dt, e, y, ym, nothing, nothing, ucmd)
+            controller_step(kind, cparams, cs, t, dt, ce, cy, ym, nothing, nothing, ucmd)
         if lim_on:
             for i in range(m):
                 du = min(max(ucmd[i] - u[i], -u_rate[i] * dt), u_rate[i] * dt)

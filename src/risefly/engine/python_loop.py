@@ -15,6 +15,7 @@ import numpy as np
 from risefly.controllers.base import Controller
 from risefly.engine.compiled import SimOptions, build_record, check_loop
 from risefly.models.plant import Plant
+from risefly.noise import sensor_noise
 from risefly.record import SimulationRecord
 from risefly.reference import ReferenceModel
 
@@ -47,6 +48,8 @@ def simulate_python(
     h = opt.dt / opt.substeps
     onset = plant.gust.onset if plant.gust is not None else np.inf
     dist = opt.disturbance
+    # the sensor noise the compiled engines add (risefly.noise): the controller reads y + v_k
+    v = sensor_noise(opt.noise, opt.n_steps + 1) if opt.noise is not None and opt.noise.on else None
 
     def deriv(xv: np.ndarray, xmv: np.ndarray, dg: float, u: np.ndarray, t: float, um: np.ndarray):
         dx = plant.derivative(xv, u, t, dg)
@@ -67,7 +70,8 @@ def simulate_python(
         xmdot = reference.A_m @ xm + reference.B_m @ um_table[k * per]
         um_dot = (um_table[k * per] - um_table[max(k - 1, 0) * per]) / opt.dt
         xmddot = reference.A_m @ xmdot + reference.B_m @ um_dot
-        ucmd = controller.step(t, y, ym, x_m=xm, x_m_dot=xmdot, x_m_ddot=xmddot, x=x)
+        y_seen = y if v is None else y + v[k]
+        ucmd = controller.step(t, y_seen, ym, x_m=xm, x_m_dot=xmdot, x_m_ddot=xmddot, x=x)
         u = opt.limits.apply(ucmd, u, opt.dt) if opt.limits is not None else ucmd
         for key, val in (("t", t), ("x", x), ("xm", xm), ("y", y), ("ym", ym), ("u", u), ("ucmd", ucmd)):
             rows[key].append(np.copy(val))

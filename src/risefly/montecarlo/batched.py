@@ -41,6 +41,7 @@ from risefly.controllers.pid import pid_params_at, pid_state_at
 from risefly.controllers.robust import robust_params_at, robust_state_at
 from risefly.engine.kernel import RECORD_ROW, _nl, _row, _row_at, _row_of, run_loop
 from risefly.jit import FAST
+from risefly.noise import noise_sample
 
 #: Runs per structure-of-arrays group (measured on the Osprey: 64 lanes 0.36 ms/run, 32 0.47, 8 0.61, 4 0.66).
 LANES = 64
@@ -444,6 +445,8 @@ def run_batch(
     gpar,
     dvec,
     dwin,
+    nstd,
+    nseed,
     ym_tab,
     sig_tab,
     reads_ref,
@@ -469,6 +472,8 @@ def run_batch(
     Per run r: ``Avals[r]`` the entries of A at (Ar, Ac), ``Bvals[r]`` of B at (Br, Bc), ``gpar[r]``
     the gust parameters ([enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]),
     ``dvec[r]`` an additive x' term switched on for ``dwin[0] <= t < dwin[1]`` when ``dwin[2]``,
+    ``nstd[r]``/``nseed[r]`` the sensor noise's standard deviations and seed (:mod:`risefly.noise`:
+    the controller reads y + v, the sums use the true y),
     ``cparams[r]``/``cstate0[r]`` the controller's parameters and initial state, ``x0[r]``.
     Shared: C, the nonlinear terms ``nl``, the gust direction ``gvec``, the reference outputs
     ``ym_tab[k]`` and signals ``sig_tab[k]`` (read when ``reads_ref``), limits, Q and R diagonals.
@@ -526,6 +531,10 @@ def run_batch(
     uc = np.zeros((m, L))
     e = np.zeros((m, L))
     y = np.zeros((m, L))
+    en = np.zeros((m, L))  # e and y as the noisy sensor gives them to the controller
+    yn = np.zeros((m, L))
+    sd = np.zeros((m, L))
+    seeds = np.zeros(L, np.int64)
     Av = np.zeros((nA, L))
     Bv = np.zeros((nB, L))
     gp = np.zeros((7, L))
@@ -561,6 +570,9 @@ def run_batch(
             for i in range(n):
                 dv[i, ll] = dvec[r, i]
                 x[i, ll] = x0[r, i]
+            for i in range(m):
+                sd[i, ll] = nstd[r, i]
+            seeds[ll] = nseed[r]
             for k in range(P):
                 cp[ll, k] = cparams[r, k]
                 cpT[k, ll] = cparams[r, k]
@@ -574,6 +586,12 @@ def run_batch(
             dg[ll] = 0.0
             active[ll] = ll < nl_
         n_active = nl_
+        noisy = False
+        for i in range(m):
+            for ll in range(L):
+                noisy = noisy or sd[i, ll] != 0.0
+        ce = en if noisy else e  # what the controllers read
+        cy = yn if noisy else y
         for k in range(n_steps + 1):
             t = k * dt
             ym = ym_tab[k]
@@ -589,27 +607,32 @@ def run_batch(
             for i in range(m):
                 for ll in range(L):
                     e[i, ll] = y[i, ll] - ym[i]
+            if noisy:
+                for i in range(m):
+                    for ll in range(L):
+                        yn[i, ll] = y[i, ll] + noise_sample(seeds[ll], k, i, m, sd[i, ll])
+                        en[i, ll] = yn[i, ll] - ym[i]
             if lanes_law == 1:
-                _robust_lanes(cpT, csT, dt, e, uc, L)
+                _robust_lanes(cpT, csT, dt, ce, uc, L)
             elif lanes_law == 2:  # a branch of its own: sharing robust's call cost robust 35 % (measured)
-                _robust_lanes(cpT, csT, dt, e, uc, L)
-                _optimal_lanes(cpT, e, uc, L)
+                _robust_lanes(cpT, csT, dt, ce, uc, L)
+                _optimal_lanes(cpT, ce, uc, L)
             elif lanes_law == 3:
-                _adaptive_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
+                _adaptive_lanes(cpT, csT, dt, ce, sig_tab[k], uc, lf, lde, lle, lacc, L)
             elif lanes_law == 4:
-                _mackunis_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
+                _mackunis_lanes(cpT, csT, dt, ce, sig_tab[k], uc, lf, lde, lle, lacc, L)
             elif lanes_law == 5:
-                _neural_lanes(cpT, csT, dt, e, sig_tab[k], uc, lf, lde, lle, lacc, L)
+                _neural_lanes(cpT, csT, dt, ce, sig_tab[k], uc, lf, lde, lle, lacc, L)
             elif lanes_law == 6:
-                _pid_lanes(cpT, csT, dt, e, y, ym, uc, L)
+                _pid_lanes(cpT, csT, dt, ce, cy, ym, uc, L)
             elif lanes_law == 7:
-                _lqr_lanes(cpT, csT, dt, e, sig_tab[k], x, uc, lacc, L)
+                _lqr_lanes(cpT, csT, dt, ce, sig_tab[k], x, uc, lacc, L)
             else:
                 ref = sig_tab[k]
                 for ll in range(L):
                     for i in range(m):
-                        e1[i] = e[i, ll]
-                        y1[i] = y[i, ll]
+                        e1[i] = ce[i, ll]
+                        y1[i] = cy[i, ll]
                     if reads_ref:
                         for i in range(n):
                             x1[i] = x[i, ll]
@@ -769,7 +792,7 @@ def reference_trajectory(reference, controller, options, n: int, m: int, C: np.n
     R = np.empty((N, RECORD_ROW.size({"n": n, "m": m})))
     zero_nl = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     signals = np.empty(0) if controller.reads & {"x_m", "x"} else None
-    plant = (np.zeros((n, n)), np.zeros((n, m)), C, zero_nl, (np.zeros(n), np.zeros(7)))
+    plant = (np.zeros((n, n)), np.zeros((n, m)), C, zero_nl, (np.zeros(n), np.zeros(7)), (np.zeros(m), 0))
     ctrl = (kind_tag(controller.kind), controller.params(), controller.initial_state(),
             controller.reads_second_derivative)  # fmt: skip
     limits = (False, np.full(m, np.inf), np.full(m, np.inf))

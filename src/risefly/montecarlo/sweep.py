@@ -8,6 +8,7 @@ not depend on how many workers there are or on the order chunks finish in.
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import math
 from dataclasses import dataclass, field
@@ -68,6 +69,20 @@ def chunk_normals(seed: int, c: int, rows: int, variables: int) -> np.ndarray:
     """Standard-normal samples (rows, variables) of chunk ``c``: ``SeedSequence(seed, spawn_key=(c,))``."""
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(c,)))
     return rng.standard_normal((rows, variables))
+
+
+def noise_seeds(values: np.ndarray, base: int) -> np.ndarray:
+    """Each run's sensor-noise seed: BLAKE2b of its drawn values and ``base`` (the ``[noise] seed``), 63 bits.
+
+    A function of the run's own draw, not of its position in the sweep: the run replayed alone,
+    or drawn again by the subset simulation's chains, sees the same noise.
+    """
+    key = int(base).to_bytes(8, "little")
+    rows = np.ascontiguousarray(values, dtype=float)
+    return np.array(
+        [int.from_bytes(hashlib.blake2b(key + row.tobytes(), digest_size=8).digest(), "little") >> 1 for row in rows],
+        dtype=np.int64,
+    )
 
 
 class Sweep:
@@ -167,7 +182,7 @@ class Sweep:
 
     # -- evaluation -------------------------------------------------------------------------
     def perturbed(self, values: np.ndarray) -> dict[str, np.ndarray]:
-        """Per-run A, B, x0, gust parameters and bias vectors from drawn values (runs, variables)."""
+        """Per-run A, B, x0, gust parameters, bias vectors and sensor noise (std, seed) from drawn values."""
         sc, plant = self.scenario, self.scenario.plant
         R = values.shape[0]
         A = np.repeat(plant.A[None], R, axis=0)
@@ -177,6 +192,8 @@ class Sweep:
         gpar = np.repeat(cp.gust_params[None], R, axis=0)
         eff = np.ones((R, self.m))
         bias = np.zeros((R, self.m))
+        noise = sc.options.noise
+        nstd = np.repeat((noise.std if noise is not None else np.zeros(plant.p))[None], R, axis=0)
         for j, v in enumerate(self.model.variables):
             d = values[:, j]
             if v.kind == "A":
@@ -192,8 +209,12 @@ class Sweep:
                 eff[:, v.index[0]] = v.apply(1.0, d)
             elif v.kind == "bias":
                 bias[:, v.index[0]] = v.apply(0.0, d)
+            elif v.kind == "noise":  # the noise is symmetric: a negative draw acts as its magnitude
+                nstd[:, v.index[0]] = np.abs(v.apply(v.nominal, d))
         B = B * eff[:, None, :]
-        return {"A": A, "B": B, "x0": x0, "gust": gpar, "bias": bias}
+        seed = noise.seed if noise is not None else 0
+        nseed = noise_seeds(values, seed) if np.any(nstd != 0.0) else np.zeros(R, np.int64)
+        return {"A": A, "B": B, "x0": x0, "gust": gpar, "bias": bias, "noise_std": nstd, "noise_seed": nseed}
 
     def controller_rows(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-run controller parameters and initial states (one controller built per run if gains vary)."""
@@ -276,6 +297,8 @@ class Sweep:
         )
         x0 = np.ascontiguousarray(pert["x0"])
         gpar = np.ascontiguousarray(pert["gust"])
+        nstd = np.ascontiguousarray(pert["noise_std"])
+        nseed = pert["noise_seed"]
 
         def block(lo: int, hi: int) -> None:
             Ar, Ac, Br, Bc, C, nl, gvec = shared
@@ -292,6 +315,8 @@ class Sweep:
                 gpar[lo:hi],
                 dvec[lo:hi],
                 dwin,
+                nstd[lo:hi],
+                nseed[lo:hi],
                 self.ym,
                 self.sig,
                 self.reads_ref,
@@ -415,7 +440,8 @@ class Sweep:
 
         The drawn A and B go to ``[true_plant]`` (so the controller is designed on the nominal
         plant exactly as in the sweep), x0, the gust, the gains and an actuator bias (as a
-        ``[disturbance]`` B b on from t = 0) to their own keys. Floats are written with ``repr``:
+        ``[disturbance]`` B b on from t = 0) and the sensor noise (std and the run's own seed) to
+        their own keys. Floats are written with ``repr``:
         the file reconstructs every bit.
         """
         sc = self.scenario
@@ -428,6 +454,8 @@ class Sweep:
             data["gust"] = {**dict(data.get("gust", {})), **gust}
         if self._gain_vars:
             data["controller"] = {"name": sc.controller.name, **self._flat_controller(row)}
+        if np.any(pert["noise_std"] != 0.0):
+            data["noise"] = {"std": pert["noise_std"][0].tolist(), "seed": int(pert["noise_seed"][0])}
         if np.any(pert["bias"] != 0.0):
             vec = pert["B"][0] @ pert["bias"][0]
             data["disturbance"] = {

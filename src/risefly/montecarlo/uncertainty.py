@@ -17,7 +17,13 @@ column = state or input), ``A[pitch_rate,*]`` (a row), ``A[velocity|alpha, veloc
 (a block: names joined by ``|``); ``x0`` or ``x0[roll_rate]``; ``gust.U_ds``, ``gust.onset``;
 ``bias`` / ``bias[elevator]`` (actuator bias, added to the input after the limits);
 ``effectiveness`` / ``effectiveness[rudder]`` (loss of effectiveness: a factor on the B column,
-nominal 1); ``gain.K`` / ``gain.K[pitch_rate]`` (a controller gain vector, entries per output).
+nominal 1); ``gain.K`` / ``gain.K[pitch_rate]`` (a controller gain vector, entries per output);
+``noise`` / ``noise[pitch_rate]`` (the standard deviation of the sensor noise on an output,
+:mod:`risefly.noise`; nominal: the scenario's ``[noise] std``, else 0, so without a ``[noise]`` table
+use mode ``replace`` or ``absolute``; a drawn negative value acts as its magnitude, the noise being
+symmetric). Each run's noise realisation has its own seed, a hash of the run's drawn values and the
+``[noise] seed`` (:func:`risefly.montecarlo.sweep.noise_seeds`): a run replayed alone in
+``risefly simulate`` sees the same noise, bit for bit.
 
 Distributions (each variable is a function of one standard-normal z, so plain sampling and the
 subset simulation of :mod:`risefly.montecarlo.rare` share one parameter space): ``uniform`` (lo, hi),
@@ -25,9 +31,6 @@ subset simulation of :mod:`risefly.montecarlo.rare` share one parameter space): 
 Modes: ``relative`` value (1 + d), ``scale`` value d, ``absolute`` value + d, ``replace`` d.
 In the ``relative`` and ``scale`` modes, zero entries of A and B are not varied (the model's
 structure is kept, as in :mod:`risefly.studies.robustness`).
-
-Sensor noise is not offered: the single-run engine has no measurement-noise input yet, and a run
-must replay bit for bit in ``risefly simulate``.
 
 ``[requirement]`` holds predicates on a run's metrics; a run passes when every one holds::
 
@@ -107,7 +110,7 @@ class Variable:
     """One uncertain scalar: where it goes, how it is drawn, how it modifies the nominal value."""
 
     name: str
-    kind: str  # "A", "B", "x0", "gust", "bias", "effectiveness", "gain"
+    kind: str  # "A", "B", "x0", "gust", "bias", "effectiveness", "gain", "noise"
     index: tuple[Any, ...]
     dist: Distribution
     mode: str
@@ -261,13 +264,19 @@ def _expand(target: str, table: Mapping[str, Any], scenario: Any, where: str) ->
         labels = plant.outputs if value.size == plant.m else tuple(str(i) for i in range(value.size))
         sel = range(value.size) if idx is None else _names(idx, labels, "output", target)
         return [var(f"gain.{gain}[{labels[i]}]", "gain", (gain, i, value.size), value[i]) for i in sel]
-    if base in ("noise", "sensor_noise"):
-        raise InputError(
-            f"{where}: sensor noise is not supported yet (the single-run engine has no measurement-noise input, "
-            "so a run could not be replayed); remove the entry"
-        )
+    if base == "noise":
+        noise = scenario.options.noise
+        nominal = noise.std if noise is not None else np.zeros(plant.p)
+        sel = range(plant.p) if idx is None else _names(idx, plant.outputs, "output", target)
+        if mode in ("relative", "scale") and not any(nominal[i] for i in sel):
+            raise InputError(
+                f"{where}: {target!r} has nominal std 0 (no [noise] std for it), so mode {mode!r} keeps it 0; "
+                'use mode = "replace" (the std drawn) or "absolute"'
+            )
+        return [var(f"noise[{plant.outputs[i]}]", "noise", (i,), nominal[i]) for i in sel]
     raise InputError(
-        f"{where}: unknown parameter {base!r}; use A, B, x0, gust.U_ds, gust.onset, bias, effectiveness or gain.NAME"
+        f"{where}: unknown parameter {base!r}; use A, B, x0, gust.U_ds, gust.onset, bias, effectiveness, "
+        "noise or gain.NAME"
     )
 
 
