@@ -6,7 +6,11 @@ printed: read -> write latency (from the moment the tick's read returned to the 
 write returned, so it includes the pty write syscall) and wake-up error against the deadline, at
 p50 / p99 / p99.9 / max, the share of ticks on time (woke within 10 % of a period; skipped ticks
 count as late) and the missed ticks. It also times a raw pty write alone, the part of the latency the
-loop does not control.
+loop does not control, and calibrates the machine: the same deadline loop (sleep, then spin
+``SPIN_S`` before the deadline, SCHED_FIFO as the runner asks) with no I/O and no work, in its own
+process, at each rate. Its on-time share is the ceiling of any loop of this design on this machine
+(on a shared virtual machine the host deschedules the vCPU: a stall of a period or more is a missed
+tick however little the loop does), and its stall counts say how often that happens.
 
     PYTHONPATH=src python3 benchmarks/bench_rig.py [--seconds 60] [--rates 1000,2000]
 """
@@ -54,6 +58,43 @@ def pty_write_cost(n: int = 5000) -> dict[str, float]:
     }
 
 
+#: The runner's spin window (``RigLoop``'s default ``spin_s``).
+SPIN_S = 3e-4
+
+_BARE = """
+import os, sys, time
+rate, seconds, spin = float(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+except OSError:
+    pass
+period = int(round(1e9 / rate)); spin_ns = int(spin * 1e9); tol = period // 10
+n = int(seconds * rate); on = missed = 0
+deadline = time.perf_counter_ns() + period
+for _ in range(n):
+    now = time.perf_counter_ns()
+    if deadline - now > spin_ns:
+        time.sleep((deadline - now - spin_ns) * 1e-9)
+    while time.perf_counter_ns() < deadline:
+        pass
+    late = time.perf_counter_ns() - deadline
+    if late >= period:
+        missed += late // period
+        deadline += (late // period) * period
+    elif late <= tol:
+        on += 1
+    deadline += period
+print(on / (n + missed), missed)
+"""
+
+
+def bare_loop(rate: float, seconds: float) -> tuple[float, int]:
+    """On-time share and missed ticks of the bare deadline loop (no I/O, no work) at ``rate``."""
+    out = subprocess.run([sys.executable, "-c", _BARE, str(rate), str(seconds), str(SPIN_S)], capture_output=True,
+                         text=True, check=True).stdout.split()  # fmt: skip
+    return float(out[0]), int(out[1])
+
+
 def scenario(rate: float) -> str:
     """The shipped twin_rotor_rig at ``rate``, measuring rather than stopping: a silent link is 50 periods
     and the overrun budget unlimited (a pty's own jitter reaches several ms on a loaded machine)."""
@@ -99,6 +140,9 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (1 min) at start")
     print(f"raw pty write of a 24-byte frame [us]:   {fmt(pty_write_cost())}")
     for rate in (float(r) for r in args.rates.split(",")):
+        share, bare_missed = bare_loop(rate, min(args.seconds, 20.0))
+        print(f"{rate:6.0f} Hz, bare deadline loop ({min(args.seconds, 20.0):g} s, no I/O, no work): "
+              f"on time {share:.4%}, missed {bare_missed}: the machine's ceiling")  # fmt: skip
         out = one_rate(rate, args.seconds)
         tm = out["timing"]
         print(f"{rate:6.0f} Hz, {args.seconds:g} s ({out['reason']}): {tm['ticks']} ticks, missed {tm['missed']}, "
