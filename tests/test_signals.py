@@ -60,3 +60,24 @@ def test_callable_scalar_and_vector():
 def test_bad_specs(spec, msg):
     with pytest.raises(InputError, match=msg):
         signal_from_spec(spec)
+
+
+def test_reference_grid_is_cached_for_built_in_signals_only():
+    from risefly.reference import ReferenceModel
+
+    A, B = -np.eye(2), np.eye(2)
+    ref = ReferenceModel(A, B, (Sine(amplitude=2.0, omega=0.2), Step(amplitude=1.0, time=0.5)), np.zeros(2))
+    first = ref.sample_grid(3, 1000, 1e-3)
+    np.testing.assert_array_equal(first, ref.sample_inputs(np.arange(3, 1001) * 1e-3))
+    assert ref.sample_grid(3, 1000, 1e-3) is first  # the same grid again: not sampled again
+    assert ref.sample_grid(0, 1000, 1e-3).shape == (1001, 2)  # another grid: sampled
+    calls = []
+
+    def user(t):
+        calls.append(1)
+        return np.full(np.shape(t), float(len(calls)))
+
+    live = ReferenceModel(A, B, (Sine(amplitude=1.0, omega=0.1), FromCallable(user)), np.zeros(2))
+    a = live.sample_grid(0, 10, 0.1)
+    b = live.sample_grid(0, 10, 0.1)
+    assert b is not a and b[0, 1] == a[0, 1] + 1  # a user function runs every time: it may change

@@ -17,8 +17,17 @@ from risefly.errors import InputError
 from risefly.models.osprey import osprey_reference_matrices
 from risefly.models.plant import Plant
 from risefly.models.twin_rotor import twin_rotor_reference_matrices
-from risefly.signals import Signal, sample_signals, signal_from_spec
+from risefly.signals import FromCallable, Signal, Sum, sample_signals, signal_from_spec
 from risefly.validation import as_matrix, as_vector
+
+
+def _calls_user_code(signal: Signal) -> bool:
+    """Whether evaluating ``signal`` runs a user function (whose values may change between calls)."""
+    if isinstance(signal, FromCallable):
+        return True
+    if isinstance(signal, Sum):
+        return any(_calls_user_code(t) for t in signal.terms)
+    return type(signal).__module__ != Signal.__module__  # a user's own Signal subclass
 
 
 @dataclass(frozen=True)
@@ -71,6 +80,23 @@ class ReferenceModel:
     def sample_inputs(self, t: np.ndarray) -> np.ndarray:
         """u_m at the times ``t``: shape (len(t), q)."""
         return sample_signals(self.inputs, t)
+
+    def sample_grid(self, first: int, last: int, step: float) -> np.ndarray:
+        """u_m at the times ``k step`` for k = first..last, shape (last - first + 1, q); do not modify it.
+
+        The last table is kept (one per reference model): a study or a tuner runs the same
+        reference on the same grid again and again, and sampling 10 s at 1 ms is most of
+        ``simulate()``'s own cost (0.27 of 0.3 ms, measured). Not for a user function
+        (:class:`risefly.signals.FromCallable`), which may change between calls.
+        """
+        key = (int(first), int(last), float(step))
+        cached = self.__dict__.get("_grid")
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        table = self.sample_inputs(np.arange(first, last + 1) * step)
+        if not any(_calls_user_code(s) for s in self.inputs):
+            object.__setattr__(self, "_grid", (key, table))
+        return table
 
     def check_plant(self, plant: Plant) -> None:
         """Raise if this reference cannot drive ``plant`` (state dimensions must agree, y_m = C x_m)."""

@@ -246,7 +246,7 @@ def simulate(
         """The reference and options arguments of samples k0..k1 (u_m sampled for them)."""
         base = max(k0 - 1, 0) * per  # the previous sample's row too (u_m' by backward difference)
         top = min((k1 + 1) * per, opt.n_steps * per)
-        um = reference.sample_inputs(opt.input_times(base, top))
+        um = reference.sample_grid(base, top, opt.dt / per)  # = sample_inputs(opt.input_times(base, top))
         options_arg = (opt.integrator == "rk4", opt.dt, int(opt.substeps), opt.divergence_bound, limits,
                        (k0, k1, N - 1, base, every))  # fmt: skip
         return (reference.A_m, reference.B_m, um), options_arg
@@ -259,12 +259,14 @@ def simulate(
     def new_carry() -> np.ndarray:
         return np.concatenate((x0v, reference.x_m0, np.zeros(m), [0.0]))
 
-    # one-sample call first: loads the cached machine code so that simulate_s times the loop alone
-    run(controller.initial_state(), R[:0], new_stream(), new_carry(), 0, 0)
-    cstate, stream, carry = controller.initial_state(), new_stream(), new_carry()
     # the first chunk's u_m before the clock starts, as the whole table was before the loop ran in
     # chunks (sampling 10 s at 1 ms costs 0.15 ms, 10 % of a robust run): simulate_s times the loop
     first = chunk(0, min(CHUNK_SAMPLES, N) - 1)
+    # one-sample call first, on the first chunk's table (sampling a table of its own cost 0.12 ms, measured):
+    # loads the cached machine code so that simulate_s times the loop alone
+    warm_span = (0, 0, *first[1][5][2:])
+    run(controller.initial_state(), R[:0], new_stream(), new_carry(), 0, 0, (first[0], (*first[1][:5], warm_span)))
+    cstate, stream, carry = controller.initial_state(), new_stream(), new_carry()
     t0 = time.perf_counter()
     k0, count, status, index = 0, 0, 0, -1
     while k0 < N and status == 0:

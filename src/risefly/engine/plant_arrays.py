@@ -32,21 +32,25 @@ def plant_arrays(plant: Plant) -> CompiledPlant:
             f"{plant.name}: a Python extra_f cannot run in the compiled engine; express f with "
             "NonlinearTerm pieces or use risefly.engine.simulate_python"
         )
-    g = plant.gust
-    gust_params = np.zeros(7)
-    gust_vec = np.zeros(plant.n)
-    if g is not None:
-        gust_params[:] = [1.0, g.U_ds, g.H, g.V0, g.onset, g.velocity_state, g.airspeed_offset]
-        gust_vec = np.asarray(g.vector, dtype=float)
-    terms = plant.nonlinear
-    return CompiledPlant(
-        plant.A,
-        plant.B,
-        plant.C,
-        np.array([t.state for t in terms], dtype=np.int64),
-        np.array([t.of for t in terms], dtype=np.int64),
-        np.array([NONLINEAR_FUNCTIONS[t.function] for t in terms], dtype=np.int64),
-        np.array([t.coefficient for t in terms], dtype=float),
-        gust_vec,
-        gust_params,
-    )
+    # the nonlinear terms and the gust are frozen dataclasses: their arrays are built once per plant
+    # (33 us a call, measured; A, B and C stay the plant's own arrays). Not marked read-only: numba
+    # types a read-only array apart, and every loop would compile twice
+    derived = plant.__dict__.get("_engine_arrays")
+    if derived is None:
+        g = plant.gust
+        gust_params = np.zeros(7)
+        gust_vec = np.zeros(plant.n)
+        if g is not None:
+            gust_params[:] = [1.0, g.U_ds, g.H, g.V0, g.onset, g.velocity_state, g.airspeed_offset]
+            gust_vec = np.asarray(g.vector, dtype=float).copy()
+        terms = plant.nonlinear
+        derived = (
+            np.array([t.state for t in terms], dtype=np.int64),
+            np.array([t.of for t in terms], dtype=np.int64),
+            np.array([NONLINEAR_FUNCTIONS[t.function] for t in terms], dtype=np.int64),
+            np.array([t.coefficient for t in terms], dtype=float),
+            gust_vec,
+            gust_params,
+        )
+        plant.__dict__["_engine_arrays"] = derived
+    return CompiledPlant(plant.A, plant.B, plant.C, *derived)
