@@ -20,6 +20,7 @@ from rig_util import CLI, Emulator, run_rig
 from risefly.cli import main
 from risefly.engine import simulate
 from risefly.metrics import compute_metrics
+from risefly.rig.config import load_rig
 from risefly.rig.log import read_log
 from risefly.rig.replay import replay
 from risefly.scenario import load_scenario
@@ -56,15 +57,27 @@ def test_lockstep_four_controllers_track_like_the_simulation(tmp_path):
         assert res["timing"]["ticks"] >= 10_000
 
 
-@pytest.mark.slow
-def test_realtime_500hz_20s_robust_tracks_and_replays(tmp_path):
+def _realtime_run(tmp_path):
     emu = Emulator("twin_rotor_rig", tmp_path, "--ideal")
     log = tmp_path / "rt.rflog"
     try:
         res = run_rig("twin_rotor_rig", emu.address, "--log", str(log), "--csv", "--json")
     finally:
         events = emu.stop()
-    stalls = [e for e in events if e["ev"] == "stall"]  # the device's own lateness, for a failure's message
+    return res, log, [e for e in events if e["ev"] == "stall"]  # the device's own lateness
+
+
+@pytest.mark.slow
+def test_realtime_500hz_20s_robust_tracks_and_replays(tmp_path):
+    res, log, stalls = _realtime_run(tmp_path)
+    # The runner must stop on a silent link; if the *device* (the emulator, a process on this shared
+    # virtual machine) was itself stalled for most of the silent-link window at the time, that stop was
+    # right, and says nothing about the loop: run once more. Any other failure fails.
+    _, rig = load_rig("twin_rotor_rig")
+    window_ns = (rig.silent_ticks - 1) * rig.period * 1e9
+    if res.returncode != 0 and "link silent" in res.stderr and any(e["late_ns"] >= window_ns for e in stalls):
+        (tmp_path / "again").mkdir()
+        res, log, stalls = _realtime_run(tmp_path / "again")
     assert res.returncode == 0, (res.stderr, f"emulator stalls: {stalls[:10]}")
     out = json.loads(res.stdout)
     rms = math.sqrt(out["metrics"]["mse_mean"])
