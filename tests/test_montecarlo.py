@@ -253,3 +253,19 @@ def test_sin_polynomial_within_two_ulp():
     for shift, ref in ((0, np.sin(x)), (1, np.cos(x))):
         err = np.abs(apply(x, shift) - ref)
         assert np.all(err <= 2.0 * np.spacing(np.abs(ref)) + 1e-300)
+
+
+def test_nominal_noise_with_a_drawn_zero_replays_without_noise(tmp_path):
+    extra = [{"target": "noise[roll_rate|yaw_rate]", "distribution": "uniform", "lo": 0.0, "hi": 1.0, "mode": "scale"}]
+    path = scenario_file(tmp_path, extra, horizon=2.0, noise={"std": {"roll_rate": 5e-4, "yaw_rate": 2e-4}, "seed": 2})
+    sweep = Sweep(SweepSpec(path, controller="robust", draws=1000))
+    values = sweep.model.values(sweep.chunk_normals(0)[:3])
+    noise = [sweep.model.names.index(f"noise[{o}]") for o in ("roll_rate", "yaw_rate")]
+    values[0, noise] = 0.0  # this run's sensors are exact: its replay must not get the nominal noise
+    cols = sweep.evaluate(values)
+    assert sweep.scenario_data(values[0])["noise"]["std"] == [0.0, 0.0, 0.0, 0.0]
+    written = sweep.scenario_data(values[1])["noise"]
+    assert written["seed"] == int(sweep.perturbed(values)["noise_seed"][1]) and written["std"][2] > 0.0
+    for r in range(3):
+        rec, mt = single_run_metrics(sweep, values[r])
+        assert_matches(cols, r, rec, mt)

@@ -454,7 +454,7 @@ class Sweep:
             data["gust"] = {**dict(data.get("gust", {})), **gust}
         if self._gain_vars:
             data["controller"] = {"name": sc.controller.name, **self._flat_controller(row)}
-        if np.any(pert["noise_std"] != 0.0):
+        if np.any(pert["noise_std"] != 0.0) or "noise" in data:  # the run's own (a drawn 0 replaces the nominal)
             data["noise"] = {"std": pert["noise_std"][0].tolist(), "seed": int(pert["noise_seed"][0])}
         if np.any(pert["bias"] != 0.0):
             vec = pert["B"][0] @ pert["bias"][0]
