@@ -21,12 +21,13 @@ engine (:func:`risefly.montecarlo.batched.run_batch`) and the per-step Python ba
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from risefly.errors import InputError
+from risefly.validation import as_vector
 
 # No fast-math here (the loops that use the noise are compiled with it): a reassociated or contracted
 # Box-Muller would differ between engines by more than their own rounding. Compiled in different
@@ -89,7 +90,6 @@ class SensorNoise:
 
     std: np.ndarray
     seed: int = 0
-    _on: bool = field(init=False, repr=False, compare=False, default=False)
 
     def __post_init__(self) -> None:
         std = np.atleast_1d(np.asarray(self.std, dtype=float))
@@ -99,12 +99,11 @@ class SensorNoise:
             raise InputError(f"noise seed must be an integer in [0, 2**63), got {self.seed!r}")
         object.__setattr__(self, "std", std)
         object.__setattr__(self, "seed", int(self.seed))
-        object.__setattr__(self, "_on", bool(np.any(std != 0.0)))
 
     @property
     def on(self) -> bool:
         """Whether any output is noisy."""
-        return self._on
+        return bool(np.any(self.std != 0.0))
 
     def kernel_argument(self) -> tuple[np.ndarray, int]:
         """(std, seed) as the compiled loops take them."""
@@ -118,25 +117,17 @@ class SensorNoise:
         seed = data.pop("seed", 0)
         if data:
             raise InputError(f"noise: unknown key(s) {', '.join(sorted(data))}; use std, seed")
-        std = np.zeros(len(outputs))
         if isinstance(spec, Mapping):
+            std = np.zeros(len(outputs))
             for key, val in spec.items():
                 if key not in outputs:
                     raise InputError(f"noise.std: unknown output {key!r}; known: {', '.join(outputs)}")
-                std[outputs.index(key)] = _number(val, f"noise.std.{key}")
-        elif isinstance(spec, Sequence) and not isinstance(spec, str):
-            if len(spec) != len(outputs):
+                std[outputs.index(key)] = as_vector(val, f"noise.std.{key}", 1)[0]
+        else:  # one number for every output, or one per output
+            if isinstance(spec, Sequence) and not isinstance(spec, str) and len(spec) != len(outputs):
                 raise InputError(f"noise.std has {len(spec)} entries, the plant has {len(outputs)} outputs")
-            std[:] = [_number(v, f"noise.std entry {i + 1}") for i, v in enumerate(spec)]
-        else:
-            std[:] = _number(spec, "noise.std")  # one number: every output
+            std = as_vector(spec, "noise.std", len(outputs))
         return cls(std, seed)  # type: ignore[arg-type]
-
-
-def _number(value: object, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(f"{where} must be a number (a standard deviation), got {value!r}")
-    return float(value)
 
 
 def sensor_noise(noise: SensorNoise, samples: int, first: int = 0) -> np.ndarray:
