@@ -242,14 +242,17 @@ def simulate(
             return None
         return (np.zeros(STREAM.size({"m": m})), np.full(ring, -np.inf), np.zeros((ring, m)), opt.dt)
 
+    def options_for(k0, k1, base):
+        """The options argument of samples k0..k1, u_m row r at table row r - base."""
+        return (opt.integrator == "rk4", opt.dt, int(opt.substeps), opt.divergence_bound, limits,
+                (k0, k1, N - 1, base, every))  # fmt: skip
+
     def chunk(k0, k1):
         """The reference and options arguments of samples k0..k1 (u_m sampled for them)."""
         base = max(k0 - 1, 0) * per  # the previous sample's row too (u_m' by backward difference)
         top = min((k1 + 1) * per, opt.n_steps * per)
         um = reference.sample_grid(base, top, opt.dt / per)  # = sample_inputs(opt.input_times(base, top))
-        options_arg = (opt.integrator == "rk4", opt.dt, int(opt.substeps), opt.divergence_bound, limits,
-                       (k0, k1, N - 1, base, every))  # fmt: skip
-        return (reference.A_m, reference.B_m, um), options_arg
+        return (reference.A_m, reference.B_m, um), options_for(k0, k1, base)
 
     def run(cstate, record, stream, carry, k0, k1, prepared=None):
         reference_arg, options_arg = prepared or chunk(k0, k1)
@@ -264,8 +267,7 @@ def simulate(
     first = chunk(0, min(CHUNK_SAMPLES, N) - 1)
     # one-sample call first, on the first chunk's table (sampling a table of its own cost 0.12 ms, measured):
     # loads the cached machine code so that simulate_s times the loop alone
-    warm_span = (0, 0, *first[1][5][2:])
-    run(controller.initial_state(), R[:0], new_stream(), new_carry(), 0, 0, (first[0], (*first[1][:5], warm_span)))
+    run(controller.initial_state(), R[:0], new_stream(), new_carry(), 0, 0, (first[0], options_for(0, 0, 0)))
     cstate, stream, carry = controller.initial_state(), new_stream(), new_carry()
     t0 = time.perf_counter()
     k0, count, status, index = 0, 0, 0, -1
