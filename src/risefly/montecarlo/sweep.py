@@ -20,7 +20,12 @@ from risefly.controllers.dispatch import kind_tag
 from risefly.engine.plant_arrays import plant_arrays
 from risefly.errors import InputError
 from risefly.montecarlo.batched import LANES, raw_width, reference_signals, reference_trajectory, run_batch
-from risefly.montecarlo.uncertainty import UncertaintyModel, check_requirements, parse_uncertainty
+from risefly.montecarlo.uncertainty import (
+    UncertaintyModel,
+    check_requirements,
+    parse_uncertainty,
+    perturbed_matrices,
+)
 from risefly.scenario import Scenario, build_controller, load_scenario
 
 #: Controller kind -> the law the batched kernel runs across lanes (0: the kernel lane by lane).
@@ -185,8 +190,7 @@ class Sweep:
         """Per-run A, B, x0, gust parameters, bias vectors and sensor noise (std, seed) from drawn values."""
         sc, plant = self.scenario, self.scenario.plant
         R = values.shape[0]
-        A = np.repeat(plant.A[None], R, axis=0)
-        B = np.repeat(plant.B[None], R, axis=0)
+        A, B = perturbed_matrices(plant, self.model.variables, values)
         x0 = np.repeat(sc.x0[None], R, axis=0)
         cp = plant_arrays(plant)
         gpar = np.repeat(cp.gust_params[None], R, axis=0)
@@ -196,11 +200,7 @@ class Sweep:
         nstd = np.repeat((noise.std if noise is not None else np.zeros(plant.p))[None], R, axis=0)
         for j, v in enumerate(self.model.variables):
             d = values[:, j]
-            if v.kind == "A":
-                A[:, v.index[0], v.index[1]] = v.apply(plant.A[v.index], d)
-            elif v.kind == "B":
-                B[:, v.index[0], v.index[1]] = v.apply(plant.B[v.index], d)
-            elif v.kind == "x0":
+            if v.kind == "x0":
                 x0[:, v.index[0]] = v.apply(sc.x0[v.index[0]], d)
             elif v.kind == "gust":
                 col = 1 if v.index[0] == "U_ds" else 4

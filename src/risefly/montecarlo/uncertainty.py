@@ -23,7 +23,7 @@ nominal 1); ``gain.K`` / ``gain.K[pitch_rate]`` (a controller gain vector, entri
 use mode ``replace`` or ``absolute``; a drawn negative value acts as its magnitude, the noise being
 symmetric). Each run's noise realisation has its own seed, a hash of the run's drawn values and the
 ``[noise] seed`` (:func:`risefly.montecarlo.sweep.noise_seeds`): a run replayed alone in
-``risefly simulate`` sees the same noise, bit for bit.
+``risefly simulate`` sees the same noise (to the two engines' rounding, :mod:`risefly.noise`).
 
 Distributions (each variable is a function of one standard-normal z, so plain sampling and the
 subset simulation of :mod:`risefly.montecarlo.rare` share one parameter space): ``uniform`` (lo, hi),
@@ -168,6 +168,24 @@ class UncertaintyModel:
         for j, var in enumerate(self.variables):
             out[:, j] = var.dist.from_normal(Z[:, j])
         return out
+
+
+def perturbed_matrices(plant: Any, variables: Sequence[Variable], values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-run A (runs, n, n) and B (runs, n, m): the nominal ones with the A and B variables applied.
+
+    ``values`` (runs, variables) are the drawn values (:meth:`UncertaintyModel.values`); variables of
+    other kinds are ignored. The one place A and B draws become matrices (the batched sweep and the
+    robustness studies' single-run plants).
+    """
+    R = values.shape[0]
+    A = np.repeat(plant.A[None], R, axis=0)
+    B = np.repeat(plant.B[None], R, axis=0)
+    for j, v in enumerate(variables):
+        if v.kind == "A":
+            A[:, v.index[0], v.index[1]] = v.apply(plant.A[v.index], values[:, j])
+        elif v.kind == "B":
+            B[:, v.index[0], v.index[1]] = v.apply(plant.B[v.index], values[:, j])
+    return A, B
 
 
 def _names(spec: str, known: Sequence[str], what: str, target: str) -> list[int]:

@@ -30,7 +30,7 @@ import numpy as np
 from risefly.models.plant import Plant
 from risefly.montecarlo.stats import failure_intervals
 from risefly.montecarlo.sweep import Sweep, SweepSpec, chunk_normals
-from risefly.montecarlo.uncertainty import parse_uncertainty
+from risefly.montecarlo.uncertainty import parse_uncertainty, perturbed_matrices
 
 #: Runs per chunk: the progress tick (and with it the Ctrl-C check) comes once per chunk; 16 groups of
 #: 64 lanes, so two threads share a chunk evenly.
@@ -113,12 +113,8 @@ def perturbed_plants(plant: Plant, spread: float, draws: int, seed: int) -> list
     for c in range(math.ceil(draws / CHUNK)):
         rows = min(CHUNK, draws - c * CHUNK)
         values = model.values(chunk_normals(seed, c, rows, len(model.variables)))
-        for r in range(rows):
-            A, B = plant.A.copy(), plant.B.copy()
-            for j, v in enumerate(model.variables):
-                M = A if v.kind == "A" else B
-                M[v.index] = v.apply(M[v.index], values[r, j])
-            out.append(plant.with_matrices(A, B))
+        A, B = perturbed_matrices(plant, model.variables, values)
+        out.extend(plant.with_matrices(A[r], B[r]) for r in range(rows))
     return out
 
 
