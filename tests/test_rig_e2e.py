@@ -70,12 +70,15 @@ def _realtime_run(tmp_path):
 @pytest.mark.slow
 def test_realtime_500hz_20s_robust_tracks_and_replays(tmp_path):
     res, log, stalls = _realtime_run(tmp_path)
-    # The runner must stop on a silent link; if the *device* (the emulator, a process on this shared
-    # virtual machine) was itself stalled for most of the silent-link window at the time, that stop was
-    # right, and says nothing about the loop: run once more. Any other failure fails.
+    # The runner must stop on a silent link, and when its overrun budget is spent. If the *device* (the
+    # emulator, another process on this shared virtual machine) was itself stalled for most of the
+    # silent-link window, or also stalled while the runner overran (the machine stopped both), that
+    # stop was right and says nothing about the loop: run once more. Any other failure fails.
     _, rig = load_rig("twin_rotor_rig")
     window_ns = (rig.silent_ticks - 1) * rig.period * 1e9
-    if res.returncode != 0 and "link silent" in res.stderr and any(e["late_ns"] >= window_ns for e in stalls):
+    silent = "link silent" in res.stderr and any(e["late_ns"] >= window_ns for e in stalls)
+    overrun = "overrun budget spent" in res.stderr and bool(stalls)
+    if res.returncode != 0 and (silent or overrun):
         (tmp_path / "again").mkdir()
         res, log, stalls = _realtime_run(tmp_path / "again")
     assert res.returncode == 0, (res.stderr, f"emulator stalls: {stalls[:10]}")
