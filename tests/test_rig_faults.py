@@ -192,6 +192,7 @@ def test_kill_9_device_watchdog_and_log_replays(scen, tmp_path):
         proc = start_rig(scen, emu.address, "--duration", "10", "--log", str(log))
         wait_armed(emu, after_s=1.0)
         t_kill = time.monotonic_ns()
+        assert proc.poll() is None, f"the runner stopped before the kill: {proc.communicate()[1]}"
         proc.kill()
         proc.wait(timeout=10)
         time.sleep(0.3)

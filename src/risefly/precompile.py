@@ -104,12 +104,27 @@ def _fly() -> int:
 
 
 def _rig() -> int:
-    """The rig emulator's plant step."""
+    """The rig emulator's plant step, the wire protocol, and the rig loop's tick per controller."""
+    from risefly.rig import protocol as proto
+    from risefly.rig.config import parse_rig
     from risefly.rig.emulator import _advance
+    from risefly.rig.loop import RigLoop
+    from risefly.scenario import load_scenario
 
     n, m = 6, 2
     _advance(np.eye(n), np.zeros((n, m)), np.eye(n), np.zeros(n), np.zeros(m), np.zeros(n), 0, np.zeros(n))
-    return 1
+    proto.Decoder().feed(proto.encode(proto.MEASUREMENT, 0, 0, [0.0]))
+    proto.crc16_mcrf4xx(b"0")
+    done = 3
+    for name in _controllers():  # the tick's specialisation depends on the controller only, not the plant
+        sc = load_scenario("osprey", {"controller": {"name": name}})
+        rig = parse_rig({"measurements": [{"name": o, "range": [-1.0, 1.0]} for o in sc.plant.outputs],
+                         "commands": [{"name": i, "limit": 1.0} for i in sc.plant.inputs]}, sc.plant)  # fmt: skip
+        loop = RigLoop(sc, rig, link=None, log_path=None)  # type: ignore[arg-type]
+        loop._prepare(_SHORT)
+        loop._step_controller(np.zeros(sc.plant.m))
+        done += 1
+    return done
 
 
 _WORK: dict[str, Callable[[], int]] = {"simulate": _simulate, "batched": _batched, "step": _step, "fly": _fly,

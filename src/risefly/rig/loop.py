@@ -40,11 +40,12 @@ import numpy as np
 from scipy.linalg import expm
 
 from risefly.rig import protocol as proto
+from risefly.rig import tick as tk
 from risefly.rig.config import RigConfig
-from risefly.rig.log import F_CATCHUP, F_NEW, F_STEPPED, LogWriter, columns
+from risefly.rig.log import F_NEW, LogWriter, columns
 from risefly.rig.transport import Link
 
-DISARMED, ARMED, FAULT = 0, 1, 2
+DISARMED, ARMED, FAULT = tk.DISARMED, tk.ARMED, tk.FAULT
 
 
 @dataclass
@@ -140,19 +141,20 @@ class RigLoop:
         self.reference = ref
         self.reads_ref = bool(ctrl.reads & {"x_m", "x"})
         self.anti_windup = anti_windup_fields(ctrl)  # by field name, as in flight (fdm.sample)
-        self.saved = np.zeros(2 * ctrl.m)
         cmds = [rig.commands[j] for j in self.cmd_pos]
         meas = [rig.measurements[j] for j in self.meas_pos]
         self.limits = np.array([c.high for c in cmds])
         self.rate_dt = np.array([c.rate_limit * self.dt for c in cmds])
         self.safe_plant = np.array([c.safe for c in cmds])
         self.safe_raw = tuple((c.safe - c.offset) / c.scale for c in rig.commands)
-        self.m_scale = [c.scale for c in meas]
-        self.m_off = [c.offset for c in meas]
         self.m_low = [c.low for c in meas]
         self.m_high = [c.high for c in meas]
-        self.c_scale = [c.scale for c in rig.commands]
-        self.c_off = [c.offset for c in rig.commands]
+        self._cfg = {
+            "dt": self.dt, "m_scale": [c.scale for c in meas], "m_off": [c.offset for c in meas],
+            "m_low": self.m_low, "m_high": self.m_high, "limits": self.limits, "rate_dt": self.rate_dt,
+            "safe": self.safe_plant, "c_off": [c.offset for c in rig.commands],
+            "c_scale": [c.scale for c in rig.commands],
+        }  # fmt: skip
         self.header = {
             "format": "risefly rig log 1",
             "scenario": _jsonable(scenario.data),
@@ -171,31 +173,57 @@ class RigLoop:
         self.log = LogWriter(log_path, self.header, self.width) if log_path else None
         self._stop_signal: str | None = None
 
-    # -- controller -------------------------------------------------------------------------------
+    # -- controller ---------------------------------------------------------------------------------
+    def _prepare(self, duration: float) -> None:
+        """Lay out the compiled tick's arrays for a run of ``duration`` [s] after arming."""
+        rig, plant, ref = self.rig, self.scen.plant, self.reference
+        n_meas = len(rig.measurements)
+        ints = {
+            tk.I_DONE_TICK: int(round(duration / self.dt)), tk.I_ARM_AFTER: rig.arm_after,
+            tk.I_SILENT_TICKS: rig.silent_ticks, tk.I_MAX_BAD: rig.max_bad_frames,
+            tk.I_FSIZE: proto.frame_size(n_meas), tk.I_CMD_SEQ: 1,
+        }  # fmt: skip  (command seq 0 is the hello frame's: a repeated 0 is a duplicate to the device)
+        n_ref = 3 * ref.n if self.reads_ref else 0
+        self.arrays = tk.TickArrays(plant.m, self.ctrl.m, len(rig.commands), ref.n, n_ref, self._cfg, ints,
+                                    self.meas_pos, self.cmd_pos, self.anti_windup, self.width)  # fmt: skip
+        self.ist = self.arrays.ist
+        v = self.arrays.views
+        self.y, self.u_out, self.u_cmd, self.u_sat, self.ym = v["y"], v["u_out"], v["u_cmd"], v["u_sat"], v["ym"]
+        self.row = v["row"]
+        v["wire_u"][:] = self.safe_raw
+        v["u_out"][:] = self.safe_plant
+        v["u_prev"][:] = self.safe_plant
+        self.dec = proto.Decoder(kind=proto.MEASUREMENT, n_values=n_meas)
+        self.meta, self.vals = np.zeros((1, 5), dtype=np.int64), np.zeros((1, proto.MAX_VALUES))
+        self.wire = np.zeros(proto.frame_size(len(rig.commands)), dtype=np.uint8)
+        self._reset_controller(duration + 1.0)
+
     def _reset_controller(self, horizon_s: float) -> None:
         self.state = self.ctrl.initial_state()
-        n = self.reference.n
-        self.xm = self.reference.x_m0.copy()
+        v = self.arrays.views
+        v["xm"][:] = self.reference.x_m0
+        v["ref"][:] = 0.0
         steps = int(math.ceil(horizon_s / self.dt)) + 2
         self.um = np.ascontiguousarray(self.reference.sample_inputs(np.arange(steps) * self.dt))
-        self.um_rows = list(self.um)  # row views made once, not in the loop
-        self.k_ctrl = 0
-        self.refbuf = np.zeros(3 * n) if self.reads_ref else np.empty(0)
-        self.xv = np.zeros(self.scen.plant.n)
+        self.ist[tk.I_K_CTRL] = 0
+
+    @property
+    def k_ctrl(self) -> int:
+        """Controller samples taken since arming (the next one is at t = k_ctrl dt)."""
+        return int(self.ist[tk.I_K_CTRL])
+
+    def _tick(self, mode: int, data: bytes = b"") -> None:
+        """One call of the compiled tick in ``mode`` (:mod:`risefly.rig.tick`)."""
+        self.ist[tk.I_MODE] = mode
+        d = self.dec
+        a = self.arrays
+        tk.rig_tick(self.tag, data, d.buffer, d.state, self.meta, self.vals, self.ist, a.cfg, a.work, self.wire,
+                    self.params, self.state, self.um, self.Am, self.Bm, self.C, self.Ad, self.Bd)  # fmt: skip
 
     def _step_controller(self, y: np.ndarray) -> None:
-        """One controller sample at t = k dt (fills u_cmd, u_app, y_m)."""
-        from risefly.fdm.sample import flight_sample
-
-        rows = self.um_rows
-        k = min(self.k_ctrl, len(rows) - 1)
-        flight_sample(
-            self.tag, self.params, self.state, k * self.dt, self.dt, y, self.xm, rows[k],
-            rows[k - 1] if k else rows[0], self.Am, self.Bm, self.C, self.Ad, self.Bd,
-            self.refbuf, self.refbuf, self.limits, self.anti_windup, self.u_cmd, self.u_sat, self.ym,
-            self.e, self.scratch, self.saved,
-        )  # fmt: skip
-        self.k_ctrl += 1
+        """One controller sample at t = k dt holding ``y`` (fills u_cmd, u_sat, y_m), as a catch-up tick."""
+        self.y[:] = y
+        self._tick(tk.CATCHUP)
 
     # -- the loop -----------------------------------------------------------------------------------
     @property
@@ -209,40 +237,21 @@ class RigLoop:
     def run(self, duration: float) -> RunResult:  # noqa: C901 (one loop, one state machine)
         """Run until ``duration`` [s] after arming, a fault or a signal; always ends commanding safe."""
         rig = self.rig
-        m = self.m
-        self.u_cmd, self.u_sat, self.ym, self.e = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m)
-        self.scratch = np.zeros(self.reference.n)
-        self._reset_controller(1.0)
-        self._step_controller(np.zeros(m))  # compile (or load from numba's cache) before the first tick
-        self._reset_controller(duration + 1.0)
-        y = np.zeros(m)
-        u_out = self.safe_plant.copy()
-        u_prev = self.safe_plant.copy()
-        wire_u = list(self.safe_raw)
-        row = np.zeros(self.width)
-        iy, iym, iu, iuc = 12, 12 + m, 12 + 2 * m, 12 + 3 * m
-        dec = proto.Decoder(kind=proto.MEASUREMENT, n_values=len(rig.measurements))
-        fsize = proto.frame_size(len(rig.measurements))
+        self._prepare(1.0)
+        self._step_controller(np.zeros(self.scen.plant.m))  # compile (or load from numba's cache) first
+        self._prepare(duration)
+        ist, row, wire = self.ist, self.row, self.wire
+        dec = self.dec
         main = threading.current_thread() is threading.main_thread()  # handlers only work there
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
         period = int(round(self.dt * 1e9))
+        hold = int(rig.stop_hold * 1e9)
         lat: list[int] = []
         perr: list[int] = []
-        state, reason, code = DISARMED, "", 0
-        good = silent = garbage_mark = 0
-        seq_used, t_dev = -1, -1
-        cmd_seq = 1  # 0 is the hello frame's (a repeated 0 is a duplicate to the device's decoder)
-        tick = arm_tick = 0
-        missed = 0
+        reason, code = "", 0
+        tick = missed = last_status = 0
         stop_at: int | None = None
-        last_status = 0
-        first_frame: proto.Frame | None = None
-
-        def fault(why: str, now: int) -> None:
-            nonlocal state, reason, code, stop_at
-            if state != FAULT:
-                state, reason, code = FAULT, why, 1
-                stop_at = now + int(rig.stop_hold * 1e9)
+        link_error = ""
 
         gc.collect()  # tens of ms with numba loaded: before the first deadline, not after
         gc.freeze()
@@ -250,12 +259,11 @@ class RigLoop:
         # wait for the device's stream, then align the ticks to it
         t_start = time.perf_counter_ns()
         hello = proto.encode(proto.COMMAND, 0, 0, self.safe_raw, 0)
-        while first_frame is None:
+        while not ist[tk.I_PENDING]:
             self.link.write(hello)  # a UDP device learns the host's address from it
             if self.link.wait(0.1):
-                frames = dec.feed(self.link.read())
-                if frames:
-                    first_frame = frames[-1]
+                count, _ = proto._feed_entry(self.link.read(), 0, dec.buffer, dec.state, self.meta, self.vals)
+                ist[tk.I_PENDING] = count > 0  # the newest frame waits in meta/vals for the first tick
             if self._stop_signal or time.perf_counter_ns() - t_start > 3e9:
                 gc.enable()
                 gc.unfreeze()
@@ -265,8 +273,7 @@ class RigLoop:
                 return RunResult(1, f"{why} from {self.link.description} (device running? right baud and channels?)")
         t0 = time.perf_counter_ns()
         deadline = t0 + int(rig.align * period) if not self.lockstep else t0
-        pending = [first_frame]
-        garbage_mark = dec.stats.garbage_bytes
+        ist[tk.I_GARBAGE_MARK] = dec.state[proto.D_GARBAGE]
         try:
             while True:
                 # ---- wait for the deadline: sleep, then spin
@@ -279,125 +286,68 @@ class RigLoop:
                     wake = time.perf_counter_ns()
                     late = (wake - deadline) // period
                 else:  # lockstep: answer each frame as it comes
-                    if not pending and not self.link.wait(max(rig.silent_ticks * self.dt, 1.0)):
-                        silent = rig.silent_ticks - 1
+                    if not ist[tk.I_PENDING] and not self.link.wait(max(rig.silent_ticks * self.dt, 1.0)):
+                        ist[tk.I_SILENT] = rig.silent_ticks - 1
                     wake = time.perf_counter_ns()
                     late = 0
                     deadline = wake
-                catchup = 0
                 if late > 0:
                     missed += late
                     deadline += late * period
                     tick += late
-                    catchup = late
+                ist[tk.I_TICK], ist[tk.I_WAKE_NS], ist[tk.I_T_US] = tick, wake, (wake - t0) // 1000
+                ist[tk.I_MISSED], ist[tk.I_PERR] = missed, 0 if self.lockstep else wake - deadline
                 # ---- read
+                ist[tk.I_PRE_LINK] = 0
                 try:
                     data = self.link.read()
                 except ConnectionError as exc:
-                    data = b""
-                    fault(f"link lost: {exc}", wake)
+                    data, link_error = b"", f"link lost: {exc}"
+                    ist[tk.I_PRE_LINK] = tk.FAULT_LINK
                 t_read = time.perf_counter_ns()
-                frames = pending + dec.feed(data) if pending else dec.feed(data)
-                pending = []
-                flags = 0
-                if frames:
-                    f = frames[-1]
-                    silent = 0
-                    garbage_mark = dec.stats.garbage_bytes
-                    seq_used, t_dev = f.seq, f.t_us
-                    flags |= F_NEW
-                    ok = True
-                    for i in range(m):
-                        v = self.m_scale[i] * f.values[self.meas_pos[i]] + self.m_off[i]
-                        y[i] = v
-                        if not (self.m_low[i] <= v <= self.m_high[i] and math.isfinite(v)):
-                            ok = False
-                            bad_i = i
-                    if not ok:
-                        name = self.scen.plant.outputs[bad_i]
-                        unit = self.scen.plant.output_units[bad_i]
-                        if state == ARMED:
-                            fault(
-                                f"measurement {name} = {y[bad_i]:g} {unit} outside its range "
-                                f"[{self.m_low[bad_i]:g}, {self.m_high[bad_i]:g}] (seq {f.seq})",
-                                wake,
-                            )
-                        good = 0
-                    elif state == DISARMED:
-                        good += 1  # ticks with a fresh valid frame: a burst of buffered frames is one
-
-                    if state == ARMED and f.flags & proto.FLAG_WATCHDOG:
-                        fault("the device's watchdog fired (commands arrived too late): outputs at safe", wake)
-                else:
-                    silent += 1
-                bad_run = dec.bad_in_row + (dec.stats.garbage_bytes - garbage_mark) // fsize
-                if bad_run >= rig.max_bad_frames:
-                    fault(f"{bad_run} bad frames in a row (bad CRC, bad header or garbage) from the device", wake)
-                if silent >= rig.silent_ticks:
-                    fault(f"no valid frame for {silent} periods ({silent * self.dt * 1e3:.1f} ms): link silent", wake)
+                # faults the host sees itself, latched after the frame's own checks
                 if missed > rig.max_missed_ticks:
-                    fault(
-                        f"overrun budget spent: {missed} ticks missed (max_missed_ticks = {rig.max_missed_ticks})", wake
-                    )
-                if self._stop_signal:
-                    fault(f"stopped by {self._stop_signal}", wake)
-                if self.log is not None and self.log.error:
-                    fault(self.log.error, wake)
-                # ---- update
-                if state == DISARMED and good >= rig.arm_after:
-                    state, arm_tick = ARMED, tick
-                    self.k_ctrl = 0
-                    catchup = 0
-                if state == ARMED:
-                    for _ in range(catchup):  # skipped ticks: hold the last measurement
-                        self._step_controller(y)
-                        self._log(row, tick, wake, t0, t_dev, seq_used, state, F_STEPPED | F_CATCHUP, missed, dec,
-                                  0, 0, y, iy, iym, iu, iuc, u_out)  # fmt: skip
-                    self._step_controller(y)
-                    flags |= F_STEPPED
-                    finite = True
-                    for i in range(m):
-                        c = self.u_sat[i]
-                        if not math.isfinite(self.u_cmd[i]):
-                            finite = False
-                        r = self.rate_dt[i]
-                        lo, hi = u_prev[i] - r, u_prev[i] + r
-                        u_out[i] = lo if c < lo else hi if c > hi else c
-                    if not finite:
-                        fault(f"controller output non-finite at t = {(tick - arm_tick) * self.dt:.3f} s", wake)
-                    if tick - arm_tick >= int(round(duration / self.dt)) and state == ARMED:
-                        state, reason, stop_at = FAULT, "done", wake + int(rig.stop_hold * 1e9)
-                        code = 0
-                if state != ARMED:
-                    for i in range(m):
-                        u_out[i] = self.safe_plant[i]
-                    if not flags & F_STEPPED:  # a stepped tick keeps the controller's command in the log
-                        self.u_cmd[:] = self.safe_plant
+                    ist[tk.I_PRE_HOST] = tk.FAULT_OVERRUN
+                elif self._stop_signal:
+                    ist[tk.I_PRE_HOST] = tk.FAULT_SIGNAL
+                elif self.log is not None and self.log.error:
+                    ist[tk.I_PRE_HOST] = tk.FAULT_LOG
+                else:
+                    ist[tk.I_PRE_HOST] = 0
+                # ---- decode, check, arm, update, encode: one compiled call
+                if late <= 0:
+                    self._tick(tk.READ | tk.WRITE, data)
+                    fault = ist[tk.I_FAULT]
+                else:
+                    self._tick(tk.READ, data)
+                    fault = ist[tk.I_FAULT]
+                    if ist[tk.I_STATE] == tk.ARMED and not ist[tk.I_ARMED_NOW]:
+                        for _ in range(late):  # skipped ticks: hold the last measurement
+                            self._tick(tk.CATCHUP)
+                            self._append(row, 0)
+                    self._tick(tk.WRITE)
+                    fault = fault or ist[tk.I_FAULT]
                 # ---- write
-                for i in range(m):
-                    u_prev[i] = u_out[i]
-                    j = self.cmd_pos[i]
-                    wire_u[j] = (u_out[i] - self.c_off[j]) / self.c_scale[j]
-                frame = proto.encode(
-                    proto.COMMAND, cmd_seq, (wake - t0) // 1000, wire_u, proto.FLAG_ARMED if state == ARMED else 0
-                )
                 try:
-                    self.link.write(frame)
+                    self.link.write(wire)
                 except ConnectionError as exc:
-                    fault(f"link lost: {exc}", wake)
+                    if ist[tk.I_STATE] != tk.FAULT:
+                        ist[tk.I_STATE] = row[4] = tk.FAULT
+                        fault, link_error = tk.FAULT_LINK, f"link lost: {exc}"
                 t_write = time.perf_counter_ns()
-                cmd_seq += 1
                 latency = t_write - t_read
-                if frames and len(lat) < 1 << 22:
+                if fault:
+                    reason, code = self._reason(fault, link_error), 0 if fault == tk.FAULT_DONE else 1
+                    stop_at = wake + hold
+                if ist[tk.I_FLAGS] & F_NEW and len(lat) < 1 << 22:
                     lat.append(latency)
                 if not self.lockstep and len(perr) < 1 << 22:
                     perr.append(wake - deadline)
-                self._log(row, tick, wake, t0, t_dev, seq_used, state, flags, missed, dec, latency,
-                          wake - deadline if not self.lockstep else 0, y, iy, iym, iu, iuc, u_out)  # fmt: skip
+                self._append(row, latency)
                 # ---- status, stop
                 if self.status and wake - last_status > 5e8:
                     last_status = wake
-                    self._status_line(state, tick, lat, missed, dec, t0, wake)
+                    self._status_line(int(ist[tk.I_STATE]), tick, lat, missed, dec, t0, wake)
                 if stop_at is not None and wake >= stop_at:
                     break
                 tick += 1
@@ -415,29 +365,41 @@ class RigLoop:
             code, reason = 1, self.log.error
         return RunResult(code, reason, self._stats(lat, perr, missed, dec, tick))
 
-    def _log(self, row, tick, wake, t0, t_dev, seq, state, flags, missed, dec, latency, perr, y, iy, iym, iu, iuc, u):
-        if self.log is None:
-            return
-        st = dec.stats
-        row[0] = wake  # CLOCK_MONOTONIC [ns] (perf_counter_ns on Linux): comparable with other processes
-        row[1] = t_dev
-        row[2] = seq
-        row[3] = tick
-        row[4] = state
-        row[5] = flags
-        row[6] = (self.k_ctrl - 1) * self.dt if flags & F_STEPPED else math.nan
-        row[7] = missed
-        row[8] = st.bad
-        row[9] = st.lost
-        row[10] = latency
-        row[11] = perr
-        m = self.m
-        for i in range(m):
-            row[iy + i] = y[i]
-            row[iym + i] = self.ym[i] if flags & F_STEPPED else math.nan
-            row[iu + i] = u[i]
-            row[iuc + i] = self.u_cmd[i]
+    def _reason(self, fault: int, link_error: str) -> str:
+        """The one-line message of a fault latched by the tick (formatted after the write)."""
+        ist, rig = self.ist, self.rig
+        if fault == tk.FAULT_RANGE:
+            i = int(ist[tk.I_BAD_I])
+            plant = self.scen.plant
+            return (
+                f"measurement {plant.outputs[i]} = {self.y[i]:g} {plant.output_units[i]} outside its range "
+                f"[{self.m_low[i]:g}, {self.m_high[i]:g}] (seq {ist[tk.I_SEQ]})"
+            )
+        if fault == tk.FAULT_WATCHDOG:
+            return "the device's watchdog fired (commands arrived too late): outputs at safe"
+        if fault == tk.FAULT_BAD_RUN:
+            return f"{ist[tk.I_BAD_RUN]} bad frames in a row (bad CRC, bad header or garbage) from the device"
+        if fault == tk.FAULT_SILENT:
+            silent = int(ist[tk.I_SILENT])
+            return f"no valid frame for {silent} periods ({silent * self.dt * 1e3:.1f} ms): link silent"
+        if fault == tk.FAULT_NONFINITE:
+            return f"controller output non-finite at t = {(ist[tk.I_TICK] - ist[tk.I_ARM_TICK]) * self.dt:.3f} s"
+        if fault == tk.FAULT_DONE:
+            return "done"
+        if fault == tk.FAULT_OVERRUN:
+            return f"overrun budget spent: {ist[tk.I_MISSED]} ticks missed (max_missed_ticks = {rig.max_missed_ticks})"
+        if fault == tk.FAULT_SIGNAL:
+            return f"stopped by {self._stop_signal}"
+        if fault == tk.FAULT_LOG:
+            return str(self.log.error) if self.log is not None else "log failed"
+        return link_error
+
+    def _append(self, row: np.ndarray, latency: int) -> None:
+        """Append the tick's log record (filled by the compiled tick) to the log's ring."""
         lw = self.log
+        if lw is None:
+            return
+        row[10] = latency
         lw.ring[lw.head % lw.capacity] = row
         lw.head += 1
 

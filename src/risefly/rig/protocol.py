@@ -21,9 +21,12 @@ a corrupted one is still found.
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
 from typing import NamedTuple
+
+import numpy as np
+
+from risefly.jit import kernel, loop
 
 MAGIC = b"\xa5\x5a"
 VERSION = 1
@@ -40,21 +43,33 @@ FLAG_LOCKSTEP = 0x04  # the device waits for a command after each measurement
 #: command flags
 FLAG_ARMED = 0x01  # the host asks the device to apply u (0: apply the safe command)
 
-_HEAD = struct.Struct("<2sBBBBII")
 _F32_MAX = 3.4028234663852886e38
 
 
-def _crc_table() -> tuple[int, ...]:
-    table = []
+def _crc_table() -> np.ndarray:
+    table = np.zeros(256, dtype=np.int64)
     for byte in range(256):
         crc = byte
         for _ in range(8):
             crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
-        table.append(crc)
-    return tuple(table)
+        table[byte] = crc
+    return table
 
 
 _TABLE = _crc_table()
+
+
+@kernel
+def crc_over(buf, start, stop, crc):
+    """CRC-16/MCRF4XX of ``buf[start:stop]`` (uint8) continuing from ``crc`` (compiled, inlined)."""
+    for i in range(start, stop):
+        crc = (crc >> 8) ^ _TABLE[(crc ^ buf[i]) & 0xFF]
+    return crc
+
+
+@loop
+def _crc_entry(buf, crc):
+    return crc_over(buf, 0, buf.shape[0], crc)
 
 
 def crc16_mcrf4xx(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> int:
@@ -71,15 +86,57 @@ def crc16_mcrf4xx(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> in
     int
         The 16-bit CRC; ``crc16_mcrf4xx(b"123456789") == 0x6F91``.
     """
-    table = _TABLE
-    for b in data:
-        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
-    return crc
+    return int(_crc_entry(np.frombuffer(bytes(data), dtype=np.uint8), crc))
 
 
 def frame_size(n: int) -> int:
     """Bytes of a frame carrying ``n`` float32 values."""
     return HEADER_SIZE + 4 * n + CRC_SIZE
+
+
+@kernel
+def _u32(buf, pos):
+    out = np.int64(0)
+    for b in range(4):
+        out |= np.int64(buf[pos + b]) << (8 * b)
+    return out
+
+
+@kernel
+def encode_into(out, kind, seq, t_us, values, flags):
+    """Write one frame carrying ``values`` (float64, sent as float32) into ``out[:size]``; returns size.
+
+    Compiled and inlined: the one encoder, used by :func:`encode` and by the rig loop's compiled tick.
+    A value beyond float32's range goes out as +-inf (what a float32 conversion on a device gives).
+    """
+    n = values.shape[0]
+    out[0] = 0xA5
+    out[1] = 0x5A
+    out[2] = VERSION
+    out[3] = kind
+    out[4] = n
+    out[5] = flags & 0xFF
+    s = seq & 0xFFFFFFFF
+    t = t_us & 0xFFFFFFFF
+    for b in range(4):
+        out[6 + b] = (s >> (8 * b)) & 0xFF
+        out[10 + b] = (t >> (8 * b)) & 0xFF
+    for i in range(n):
+        v = values[i]
+        if abs(v) > _F32_MAX:
+            v = math.copysign(math.inf, v)
+        p = HEADER_SIZE + 4 * i
+        out[p : p + 4].view(np.float32)[0] = np.float32(v)
+    end = HEADER_SIZE + 4 * n
+    crc = crc_over(out, 2, end, 0xFFFF)
+    out[end] = crc & 0xFF
+    out[end + 1] = crc >> 8
+    return end + CRC_SIZE
+
+
+@loop
+def _encode_entry(out, kind, seq, t_us, values, flags):
+    return encode_into(out, kind, seq, t_us, values, flags)
 
 
 def encode(kind: int, seq: int, t_us: int, values: tuple[float, ...] | list[float], flags: int = 0) -> bytes:
@@ -105,12 +162,10 @@ def encode(kind: int, seq: int, t_us: int, values: tuple[float, ...] | list[floa
     n = len(values)
     if not 0 <= n <= MAX_VALUES:
         raise ValueError(f"a frame carries 0..{MAX_VALUES} values, got {n}")
-    body = _HEAD.pack(MAGIC, VERSION, kind, n, flags & 0xFF, seq & 0xFFFFFFFF, t_us & 0xFFFFFFFF)
-    try:
-        body += struct.pack(f"<{n}f", *values)
-    except OverflowError:  # beyond float32: +-inf, as a float32 conversion on a device gives
-        body += struct.pack(f"<{n}f", *(math.copysign(math.inf, v) if abs(v) > _F32_MAX else v for v in values))
-    return body + struct.pack("<H", crc16_mcrf4xx(memoryview(body)[2:]))
+    out = np.empty(frame_size(n), dtype=np.uint8)
+    vals = np.asarray(values, dtype=np.float64).reshape(n)
+    _encode_entry(out, kind, seq & 0xFFFFFFFF, t_us & 0xFFFFFFFF, vals, flags & 0xFF)
+    return out.tobytes()
 
 
 class Frame(NamedTuple):
@@ -169,8 +224,131 @@ class LinkStats:
         return self.bad_crc + self.bad_header
 
 
+#: Fields of a decoder's state, an int64 array shared by :class:`Decoder` and the rig loop's tick.
+(D_LEN, D_HAS_SEQ, D_LAST_SEQ, D_T_LAST, D_T_HIGH, D_BAD_IN_ROW, D_FRAMES, D_LOST, D_DUPLICATE, D_RESTARTS,
+ D_BAD_CRC, D_BAD_HEADER, D_GARBAGE, D_KIND, D_N_VALUES, D_WINDOW) = range(16)  # fmt: skip
+D_SIZE = 16
+#: Columns of a decoded frame's row in ``meta`` (its values go to the same row of ``vals``).
+M_KIND, M_FLAGS, M_SEQ, M_T_US, M_N = range(5)
+
+
+@kernel
+def _scan(buf, ds, meta, vals, count):  # noqa: C901 (one pass of the byte-level state machine)
+    """Decode the whole frames held in ``buf[:ds[D_LEN]]`` into rows ``count``.. of meta/vals.
+
+    A one-row ``meta`` keeps only the newest frame (row 0 overwritten); otherwise scanning stops
+    when the rows are full. The consumed bytes are dropped from ``buf``. Returns the new count.
+    """
+    have = ds[D_LEN]
+    rows = meta.shape[0]
+    pos = 0
+    while rows == 1 or count < rows:
+        i = pos
+        while i + 1 < have and not (buf[i] == 0xA5 and buf[i + 1] == 0x5A):
+            i += 1
+        if i + 1 >= have:  # no magic: keep a last 0xA5, it may start one
+            keep = 1 if have > pos and buf[have - 1] == 0xA5 else 0
+            ds[D_GARBAGE] += have - pos - keep
+            pos = have - keep
+            break
+        ds[D_GARBAGE] += i - pos
+        pos = i
+        if have - pos < 5:
+            break
+        version, kind, n = buf[pos + 2], np.int64(buf[pos + 3]), np.int64(buf[pos + 4])
+        if (
+            version != VERSION
+            or (kind != MEASUREMENT and kind != COMMAND)
+            or n > MAX_VALUES
+            or (ds[D_KIND] != 0 and kind != ds[D_KIND])
+            or (ds[D_N_VALUES] >= 0 and n != ds[D_N_VALUES])
+        ):
+            ds[D_BAD_HEADER] += 1
+            ds[D_BAD_IN_ROW] += 1
+            pos += 1
+            continue
+        size = HEADER_SIZE + 4 * n + CRC_SIZE
+        if have - pos < size:
+            break
+        crc = np.int64(buf[pos + size - 2]) | np.int64(buf[pos + size - 1]) << 8
+        if crc_over(buf, pos + 2, pos + size - 2, 0xFFFF) != crc:
+            ds[D_BAD_CRC] += 1
+            ds[D_BAD_IN_ROW] += 1
+            pos += 1
+            continue
+        flags = np.int64(buf[pos + 5])
+        seq = _u32(buf, pos + 6)
+        t32 = _u32(buf, pos + 10)
+        first = pos + HEADER_SIZE
+        pos += size
+        ds[D_BAD_IN_ROW] = 0
+        if ds[D_HAS_SEQ]:
+            gap = (seq - ds[D_LAST_SEQ]) & 0xFFFFFFFF
+            if gap == 0 or gap >= 0x80000000:
+                behind = (ds[D_LAST_SEQ] - seq) & 0xFFFFFFFF
+                if gap == 0 or behind <= ds[D_WINDOW]:
+                    ds[D_DUPLICATE] += 1
+                    continue
+                ds[D_RESTARTS] += 1  # far behind: the sender restarted
+                ds[D_T_HIGH] = 0
+                ds[D_T_LAST] = t32
+            else:
+                ds[D_LOST] += gap - 1
+        ds[D_HAS_SEQ] = 1
+        ds[D_LAST_SEQ] = seq
+        if t32 < ds[D_T_LAST] and ds[D_T_LAST] - t32 > 0x80000000:
+            ds[D_T_HIGH] += 1 << 32  # the 32-bit microsecond clock wrapped
+        ds[D_T_LAST] = t32
+        ds[D_FRAMES] += 1
+        r = count if rows > 1 else 0
+        meta[r, M_KIND] = kind
+        meta[r, M_FLAGS] = flags
+        meta[r, M_SEQ] = seq
+        meta[r, M_T_US] = ds[D_T_HIGH] + t32
+        meta[r, M_N] = n
+        for j in range(n):
+            p = first + 4 * j
+            vals[r, j] = buf[p : p + 4].view(np.float32)[0]
+        count += 1
+    rest = have - pos
+    if pos:
+        for j in range(rest):
+            buf[j] = buf[pos + j]
+    ds[D_LEN] = rest
+    return count
+
+
+@kernel
+def feed_into(data, start, buf, ds, meta, vals):
+    """Append ``data[start:]`` to the decoder's buffer and decode (compiled, inlined).
+
+    The one decoder: :meth:`Decoder.feed` and the rig loop's compiled tick both call it. Returns
+    (frames decoded, where in ``data`` it stopped: short of the end only when ``meta`` filled up).
+    """
+    count = 0
+    rows = meta.shape[0]
+    while True:
+        have = ds[D_LEN]
+        k = min(buf.shape[0] - have, len(data) - start)
+        for j in range(k):
+            buf[have + j] = data[start + j]
+        ds[D_LEN] = have + k
+        start += k
+        count = _scan(buf, ds, meta, vals, count)
+        if start >= len(data) or (rows > 1 and count >= rows):
+            return count, start
+
+
+@loop
+def _feed_entry(data, start, buf, ds, meta, vals):
+    return feed_into(data, start, buf, ds, meta, vals)
+
+
 class Decoder:
     """Streaming frame decoder: feed it any bytes, take frames out.
+
+    The byte-level work is compiled (:func:`feed_into`); its state lives in :attr:`state` (fields
+    ``D_*``) and :attr:`buffer`, which the rig loop's compiled tick reads and advances directly.
 
     Parameters
     ----------
@@ -183,82 +361,44 @@ class Decoder:
         A sequence number more than this far behind the last one is a sender restart, not a duplicate.
     """
 
+    _ROWS = 64
+
     def __init__(self, kind: int | None = None, n_values: int | None = None, restart_window: int = 1000) -> None:
         self.kind = kind
         self.n_values = n_values
         self.restart_window = restart_window
-        self.stats = LinkStats()
-        self._buf = bytearray()
-        self._last_seq: int | None = None
-        self._t_last = 0
-        self._t_high = 0
-        #: consecutive bad frames since the last valid one (the host's "bad frames in a row")
-        self.bad_in_row = 0
+        self.state = np.zeros(D_SIZE, dtype=np.int64)
+        self.state[D_KIND] = kind or 0
+        self.state[D_N_VALUES] = -1 if n_values is None else n_values
+        self.state[D_WINDOW] = restart_window
+        # whole frames leave at once; what stays is less than one frame, so room never runs out
+        self.buffer = np.zeros(4 * frame_size(MAX_VALUES) + 65536, dtype=np.uint8)
+        self._meta = np.zeros((self._ROWS, 5), dtype=np.int64)
+        self._vals = np.zeros((self._ROWS, MAX_VALUES))
+
+    @property
+    def stats(self) -> LinkStats:
+        """The counters so far (a snapshot)."""
+        s = self.state
+        return LinkStats(
+            int(s[D_FRAMES]), int(s[D_LOST]), int(s[D_DUPLICATE]), int(s[D_RESTARTS]),
+            int(s[D_BAD_CRC]), int(s[D_BAD_HEADER]), int(s[D_GARBAGE]),
+        )  # fmt: skip
+
+    @property
+    def bad_in_row(self) -> int:
+        """Consecutive bad frames since the last valid one (the host's "bad frames in a row")."""
+        return int(self.state[D_BAD_IN_ROW])
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
         """Append ``data`` and return the complete valid frames it finishes, oldest first."""
-        self._buf += data
+        data = bytes(data)
         out: list[Frame] = []
+        start = 0
         while True:
-            frame = self._next()
-            if frame is None:
+            count, start = _feed_entry(data, start, self.buffer, self.state, self._meta, self._vals)
+            for r in range(count):
+                kind, flags, seq, t_us, n = self._meta[r].tolist()
+                out.append(Frame(kind, flags, seq, t_us, tuple(self._vals[r, :n].tolist())))
+            if count < self._ROWS:
                 return out
-            out.append(frame)
-
-    def _next(self) -> Frame | None:  # noqa: C901 (one pass of the byte-level state machine)
-        buf = self._buf
-        stats = self.stats
-        while True:
-            i = buf.find(MAGIC)
-            if i < 0:
-                keep = 1 if buf[-1:] == MAGIC[:1] else 0
-                stats.garbage_bytes += len(buf) - keep
-                del buf[: len(buf) - keep]
-                return None
-            if i:
-                stats.garbage_bytes += i
-                del buf[:i]
-            if len(buf) < 5:
-                return None
-            version, kind, n = buf[2], buf[3], buf[4]
-            if (
-                version != VERSION
-                or kind not in (MEASUREMENT, COMMAND)
-                or n > MAX_VALUES
-                or (self.kind is not None and kind != self.kind)
-                or (self.n_values is not None and n != self.n_values)
-            ):
-                stats.bad_header += 1
-                self.bad_in_row += 1
-                del buf[:1]
-                continue
-            size = HEADER_SIZE + 4 * n + CRC_SIZE
-            if len(buf) < size:
-                return None
-            crc = buf[size - 2] | (buf[size - 1] << 8)
-            if crc16_mcrf4xx(memoryview(buf)[2 : size - 2]) != crc:
-                stats.bad_crc += 1
-                self.bad_in_row += 1
-                del buf[:1]
-                continue
-            _, _, _, _, flags, seq, t32 = _HEAD.unpack_from(buf)
-            values = struct.unpack_from(f"<{n}f", buf, HEADER_SIZE)
-            del buf[:size]
-            self.bad_in_row = 0
-            if self._last_seq is not None:
-                gap = (seq - self._last_seq) & 0xFFFFFFFF
-                if gap == 0 or gap >= 0x80000000:
-                    behind = (self._last_seq - seq) & 0xFFFFFFFF
-                    if gap == 0 or behind <= self.restart_window:
-                        stats.duplicate += 1
-                        continue
-                    stats.restarts += 1
-                    self._t_high, self._t_last = 0, t32
-                else:
-                    stats.lost += gap - 1
-            self._last_seq = seq
-            if t32 < self._t_last and self._t_last - t32 > 0x80000000:
-                self._t_high += 1 << 32  # the 32-bit microsecond clock wrapped
-            self._t_last = t32
-            stats.frames += 1
-            return Frame(kind, flags, seq, self._t_high + t32, values)

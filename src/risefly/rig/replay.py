@@ -73,9 +73,7 @@ def replay(path: str | Path) -> dict[str, Any]:
     loop = RigLoop(scen, rig, link=None, log_path=None)  # type: ignore[arg-type]
     m, mi = scen.plant.m, len(header["inputs"])
     steps_total = data.shape[0]
-    loop._reset_controller(steps_total / header["rate"] + 1.0)
-    loop.u_cmd, loop.u_sat, loop.ym, loop.e = np.zeros(mi), np.zeros(mi), np.zeros(m), np.zeros(m)
-    loop.scratch = np.zeros(scen.reference.n)
+    loop._prepare(steps_total / header["rate"])
     iy, iym, iu, iuc = 12, 12 + m, 12 + 2 * m, 12 + 2 * m + mi
     steps = mismatches = 0
     first = None
