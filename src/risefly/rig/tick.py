@@ -118,10 +118,11 @@ def rig_tick(tag, data, buf, ds, meta, vals, ist, cfg, work, wire, params, state
     """The phases ``ist[I_MODE]`` of one tick (module docstring); allocation-free.
 
     ``tag`` is the controller's compile-time tag (:func:`risefly.controllers.dispatch.kind_tag`: one
-    specialisation per controller, as every closed loop); ``data`` are the bytes read this tick; ``buf``, ``ds`` the decoder's buffer and state,
-    ``meta``, ``vals`` its one-row output (the newest frame); ``wire`` receives the command frame;
-    ``params``, ``state`` and ``um`` (the reference inputs on the tick grid) are the controller's and
-    ``Am, Bm, C, Ad, Bd`` the reference model's, as in :func:`risefly.fdm.sample.flight_sample`.
+    specialisation per controller, as every closed loop); ``data`` are the bytes read this tick;
+    ``buf``, ``ds`` the decoder's buffer and state, ``meta``, ``vals`` its one-row output (the
+    newest frame); ``wire`` receives the command frame; ``params``, ``state`` and ``um`` (the
+    reference inputs on the tick grid) are the controller's and ``Am, Bm, C, Ad, Bd`` the reference
+    model's, as in :func:`risefly.fdm.sample.flight_sample`.
     """
     mode = ist[I_MODE]
     m, mu = ist[I_M], ist[I_MU]
