@@ -141,3 +141,32 @@ def test_decoder_survives_arbitrary_bytes(data):
     for piece in data:
         for f in d.feed(piece):
             assert f.kind == MEASUREMENT and len(f.values) == 2
+
+
+def _struct_frame(kind, seq, t_us, values, flags):
+    """The frame as the spec (docs/rig_protocol.md) lays it out, built with struct: an independent model."""
+    body = struct.pack("<2sBBBBII", b"\xa5\x5a", 1, kind, len(values), flags, seq, t_us)
+    body += struct.pack(f"<{len(values)}f", *values)
+    crc = 0xFFFF
+    for b in body[2:]:  # bitwise CRC-16/MCRF4XX, not the table the encoder uses
+        crc ^= b
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
+    return body + struct.pack("<H", crc)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    kind=st.sampled_from([MEASUREMENT, COMMAND]),
+    seq=st.integers(0, 2**32 - 1),
+    t_us=st.integers(0, 2**32 - 1),
+    values=st.lists(st.floats(width=32, allow_nan=False), max_size=32),
+    flags=st.integers(0, 255),
+)
+def test_compiled_encoder_matches_the_spec_byte_for_byte(kind, seq, t_us, values, flags):
+    assert encode(kind, seq, t_us, values, flags) == _struct_frame(kind, seq, t_us, values, flags)
+
+
+def test_encoder_wraps_counters_and_saturates_beyond_float32():
+    raw = encode(COMMAND, 2**32 + 5, 2**33 + 7, [1e39, -1e39, 3.0], 0x1FF)
+    assert raw == _struct_frame(COMMAND, 5, 7, [math.inf, -math.inf, 3.0], 0xFF)
