@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 import pytest
-from rig_util import rig_scenario
 
+from rig_util import rig_scenario
 from risefly.fdm.sample import flight_sample
 from risefly.rig import protocol as proto
 from risefly.rig import tick as tk
@@ -158,10 +158,10 @@ def test_commands_are_the_controller_sample_clipped_and_rate_limited(tmp_path):
     u, u_sat, ym, e, nxt, saved = (np.zeros(k) for k in (m, m, m, m, n, 2 * m))
     refbuf = np.zeros(3 * n if loop.reads_ref else 0)
     rng = np.random.default_rng(3)
-    u_prev = np.zeros(m)
     # the first armed sample was taken at arming with y = 0
-    flight_sample(ref.tag, ref.params, state, 0.0, ref.dt, np.zeros(m), xm, ref.um[0], ref.um[0], ref.Am, ref.Bm,
-                  ref.C, ref.Ad, ref.Bd, refbuf, refbuf, ref.limits, ref.anti_windup, u, u_sat, ym, e, nxt, saved)  # fmt: skip
+    flight_sample(ref.tag, ref.params, state, 0.0, ref.dt, np.zeros(m), xm, ref.um[0], ref.um[0], ref.Am,
+                  ref.Bm, ref.C, ref.Ad, ref.Bd, refbuf, refbuf, ref.limits, ref.anti_windup, u, u_sat, ym, e,
+                  nxt, saved)  # fmt: skip
     u_prev = np.clip(u_sat, -ref.rate_dt, ref.rate_dt)
     for k in range(1, 200):
         y = np.float32(rng.normal(0.0, 5.0, m)).astype(float)
