@@ -28,8 +28,9 @@ import numpy as np
 
 #: Groups of work, each compiling functions no other group compiles.
 GROUPS: tuple[str, ...] = ("simulate", "batched", "step", "fly", "rig")
-#: Worker lanes, of about equal compile time on a cold cache (measured): no function in two lanes.
-LANES: tuple[tuple[str, ...], ...] = (("simulate", "step", "rig"), ("batched", "fly"))
+#: Worker lanes, of about equal compile time on a cold cache: no function in two lanes. Measured on
+#: 2 CPUs (s): simulate 504, rig 67 | batched 518, fly 30, step 15.
+LANES: tuple[tuple[str, ...], ...] = (("simulate", "rig"), ("batched", "fly", "step"))
 
 _PACKAGE = Path(__file__).resolve().parent
 _SHORT = 0.02
