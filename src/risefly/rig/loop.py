@@ -17,9 +17,12 @@ ends with a one-line reason (exit 1). Faults: no valid frame for ``silent_ticks`
 controller output, the overrun budget spent, the device's watchdog reported, the link closed, the
 log failing (a full disk), SIGINT/SIGTERM.
 
-The controller is the scenario's, stepped through :func:`risefly.fdm.sample.flight_sample`: the
-same compiled kernel as the simulations, the exact ZOH step of the reference model (3.1), the
-command clipped to the ``[rig]`` limits with the robust family's anti-windup, then rate-limited.
+Between the read and the write syscalls a tick is one compiled call (:mod:`risefly.rig.tick`):
+decode, checks, the faults a frame shows, arming, the scenario's controller through
+:func:`risefly.fdm.sample.flight_sample` (the same compiled kernel as the simulations, the exact
+ZOH step of the reference model (3.1), the command clipped to the ``[rig]`` limits with the robust
+family's anti-windup), the rate limit, the encoder and the log record. This class keeps the clock,
+the syscalls, the faults only the host sees (overrun, signal, log) and the one-line messages.
 """
 
 from __future__ import annotations
