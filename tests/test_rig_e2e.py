@@ -21,7 +21,7 @@ from risefly.cli import main
 from risefly.engine import simulate
 from risefly.metrics import compute_metrics
 from risefly.rig.config import load_rig
-from risefly.rig.log import read_log
+from risefly.rig.log import F_STEPPED, read_log
 from risefly.rig.replay import replay
 from risefly.scenario import load_scenario
 from signal_util import sigint_as_in_a_terminal
@@ -117,3 +117,42 @@ def test_ctrl_c_during_the_emulated_rig_study_stops_reproduce(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert not out.exists() and (tmp_path / "report.incomplete").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["robust", "nn_robust"])
+def test_lockstep_c_backend_commands_match_the_kernels_and_replay(tmp_path, name):
+    """``rig run --backend c``: the exported C takes the samples; same commands as the kernels' run."""
+    from risefly.export.binding import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler on this machine")
+    data = {}
+    for backend in ("numba", "c"):
+        emu = Emulator("twin_rotor_rig", tmp_path, "--lockstep", "--ideal", "--controller", name)
+        log = tmp_path / f"{backend}.rflog"
+        try:
+            out = subprocess.run(
+                [*CLI, "run", "twin_rotor_rig", "--controller", name, "--connect", emu.address, "--lockstep",
+                 "--quiet", "--json", "--duration", "5", "--backend", backend, "--log", str(log)],
+                capture_output=True, text=True, timeout=300,
+            )  # fmt: skip
+        finally:
+            emu.stop()
+        assert out.returncode == 0, out.stderr
+        assert json.loads(out.stdout)["backend"] == backend
+        header, rows = read_log(log)
+        assert header["backend"] == backend
+        data[backend] = rows
+        res = replay(log)  # through the backend the log names
+        assert res["steps"] >= 2500 and res["mismatches"] == 0
+    # the controller's samples, in order (how many DISARMED ticks precede arming depends on the scheduling)
+    a, b = (rows[rows[:, 5].astype(int) & F_STEPPED > 0] for rows in (data["numba"], data["c"]))
+    assert a.shape == b.shape and (a[:, 6] == b[:, 6]).all()  # the same controller times
+    cols = list(header["columns"])
+    for col in ("u_cmd.main_motor", "u_cmd.tail_motor", "y_m.pitch_rate", "y.yaw_rate"):
+        i = cols.index(col)
+        x, y = a[:, i], b[:, i]
+        ok = ~(pd.isna(x) & pd.isna(y))
+        scale = max(float(abs(x[ok]).max()), 1e-9)
+        assert float(abs(x[ok] - y[ok]).max()) <= 1e-9 * scale, col  # doubles; measured ~1e-15 relative

@@ -454,9 +454,13 @@ class CFlightSample:
         self._p, self._s, self._rp, self._rs = (
             ctypes.create_string_buffer(int(lib.rf_flight_sizes(i))) for i in range(4)
         )
-        lib.rf_flight_defaults(self._p, self._rp)
-        if lib.rf_flight_init(self._rp, self._rs, self._p, self._s) != 0:
-            raise InputError(f"{ex.prefix}_init refused the exported parameters")
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the exported parameters and the initial controller and reference-model state."""
+        self.lib.rf_flight_defaults(self._p, self._rp)
+        if self.lib.rf_flight_init(self._rp, self._rs, self._p, self._s) != 0:
+            raise InputError(f"{self.exported.prefix}_init refused the exported parameters")
 
     def sample(
         self, y: np.ndarray, u_m: np.ndarray, limits: np.ndarray, x_m: np.ndarray, y_m: np.ndarray,

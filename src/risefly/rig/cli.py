@@ -58,6 +58,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     run_p.add_argument("--no-mlock", action="store_true", help="do not lock memory")
     run_p.add_argument("--quiet", action="store_true", help="no live status line")
     run_p.add_argument("--json", action="store_true", help="print one JSON object (metrics, timing) on stdout")
+    run_p.add_argument(
+        "--backend", choices=("numba", "c"), default="numba",
+        help="controller sample: the compiled kernels (default) or the exported C (risefly export), compiled with cc",
+    )  # fmt: skip
     rep = sub.add_parser("replay", help="re-run the controller on a log's measurements; check the commands bit for bit")
     rep.add_argument("log", help="a log written by risefly rig run --log")
     rep.add_argument("--out", help="directory for the figures (tracking errors, inputs, latency histogram)")
@@ -124,7 +128,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         warn_latency_timer(url)
         for note in realtime_setup(args.rt_priority or None, args.cpu, not args.no_mlock):
             sys.stderr.write(f"risefly rig: warning: {note}\n")
-        loop = RigLoop(scen, rig, link, log_path, lockstep=args.lockstep, status=not args.quiet)
+        loop = RigLoop(scen, rig, link, log_path, lockstep=args.lockstep, status=not args.quiet, backend=args.backend)
         res = loop.run(duration)
     finally:
         link.close()
@@ -132,6 +136,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         "status": "ok" if res.code == 0 else "fault",
         "reason": res.reason,
         "controller": scen.controller.name,
+        "backend": args.backend,
         "rate": rig.rate,
         "timing": res.stats,
     }

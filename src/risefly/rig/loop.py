@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from risefly.errors import InputError
 from risefly.rig import protocol as proto
 from risefly.rig import tick as tk
 from risefly.rig.config import RigConfig
@@ -109,6 +110,9 @@ class RigLoop:
         Live status line on stderr.
     spin_s : float
         Busy-wait before each deadline [s].
+    backend : {"numba", "c"}
+        Who takes the controller sample: the compiled kernels (in the tick), or the exported C
+        (:class:`risefly.export.binding.CFlightSample`, compiled on demand) between two tick calls.
     """
 
     def __init__(
@@ -120,6 +124,7 @@ class RigLoop:
         lockstep: bool = False,
         status: bool = True,
         spin_s: float = 3e-4,
+        backend: str = "numba",
     ) -> None:
         from risefly.controllers.dispatch import kind_tag
         from risefly.fdm.sample import anti_windup_fields
@@ -127,6 +132,9 @@ class RigLoop:
         self.scen, self.rig, self.link = scenario, rig, link
         self.lockstep, self.status = lockstep, status
         self.spin_ns = int(spin_s * 1e9)
+        if backend not in ("numba", "c"):
+            raise InputError(f"unknown backend {backend!r}: use numba or c")
+        self.backend = backend
         plant, ref, ctrl = scenario.plant, scenario.reference, scenario.controller
         self.m, n = plant.m, ref.n
         self.dt = rig.period
@@ -170,11 +178,17 @@ class RigLoop:
             "output_units": list(plant.output_units),
             "input_units": list(plant.input_units),
             "lockstep": lockstep,
+            "backend": backend,
             "columns": list(columns(plant.outputs, plant.inputs)),
         }
         self.width = len(self.header["columns"])
         self.log = LogWriter(log_path, self.header, self.width) if log_path else None
         self._stop_signal: str | None = None
+        self.c_sample = None
+        if backend == "c":
+            from risefly.export.binding import CFlightSample
+
+            self.c_sample = CFlightSample(ctrl, ref, plant.C, self.dt)  # refuses lqr & co. in one line
 
     # -- controller ---------------------------------------------------------------------------------
     def _prepare(self, duration: float) -> None:
@@ -212,6 +226,8 @@ class RigLoop:
         steps = int(math.ceil(horizon_s / self.dt)) + 2
         self.um = np.ascontiguousarray(self.reference.sample_inputs(np.arange(steps) * self.dt))
         self.ist[tk.I_K_CTRL] = 0
+        if self.c_sample is not None:
+            self.c_sample.reset()
 
     @property
     def k_ctrl(self) -> int:
@@ -226,10 +242,20 @@ class RigLoop:
         tk.rig_tick(self.tag, data, d.buffer, d.state, self.meta, self.vals, self.ist, a.cfg, a.work, self.wire,
                     self.params, self.state, self.um, self.Am, self.Bm, self.C, self.Ad, self.Bd)  # fmt: skip
 
+    def _c_sample(self) -> None:
+        """The exported C's sample at t = k dt on y (fills u_cmd, u_sat, y_m, advances x_m)."""
+        v = self.arrays.views
+        k = min(self.k_ctrl, self.um.shape[0] - 1)
+        self.c_sample.sample(self.y, self.um[k], self.limits, v["xm"], self.ym, self.u_cmd, self.u_sat)
+
     def _step_controller(self, y: np.ndarray) -> None:
         """One controller sample at t = k dt holding ``y`` (fills u_cmd, u_sat, y_m), as a catch-up tick."""
         self.y[:] = y
-        self._tick(tk.CATCHUP)
+        if self.c_sample is not None:
+            self._c_sample()
+            self._tick(tk.CATCHUP | tk.EXTERNAL)
+        else:
+            self._tick(tk.CATCHUP)
 
     # -- the loop -----------------------------------------------------------------------------------
     @property
@@ -247,6 +273,7 @@ class RigLoop:
         self._step_controller(np.zeros(self.scen.plant.m))  # compile (or load from numba's cache) first
         self._prepare(duration)
         ist, row, wire = self.ist, self.row, self.wire
+        c_sample = self.c_sample
         dec = self.dec
         main = threading.current_thread() is threading.main_thread()  # handlers only work there
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
@@ -321,17 +348,21 @@ class RigLoop:
                 else:
                     ist[tk.I_PRE_HOST] = 0
                 # ---- decode, check, arm, update, encode: one compiled call
-                if late <= 0:
+                if late <= 0 and c_sample is None:
                     self._tick(tk.READ | tk.WRITE, data)
                     fault = ist[tk.I_FAULT]
                 else:
                     self._tick(tk.READ, data)
                     fault = ist[tk.I_FAULT]
-                    if ist[tk.I_STATE] == tk.ARMED and not ist[tk.I_ARMED_NOW]:
+                    if late > 0 and ist[tk.I_STATE] == tk.ARMED and not ist[tk.I_ARMED_NOW]:
                         for _ in range(late):  # skipped ticks: hold the last measurement
-                            self._tick(tk.CATCHUP)
+                            self._step_controller(self.y)
                             self._append(row, 0)
-                    self._tick(tk.WRITE)
+                    if c_sample is not None and ist[tk.I_STATE] == tk.ARMED:
+                        self._c_sample()
+                        self._tick(tk.WRITE | tk.EXTERNAL)
+                    else:
+                        self._tick(tk.WRITE)
                     fault = fault or ist[tk.I_FAULT]
                 # ---- write
                 try:

@@ -70,7 +70,8 @@ def replay(path: str | Path) -> dict[str, Any]:
     header, data = read_log(path)
     scen = build_scenario(header["scenario"])
     rig = parse_rig(scen.data.get("rig"), scen.plant)
-    loop = RigLoop(scen, rig, link=None, log_path=None)  # type: ignore[arg-type]
+    backend = header.get("backend", "numba")  # the C run replays through the same exported C
+    loop = RigLoop(scen, rig, link=None, log_path=None, backend=backend)  # type: ignore[arg-type]
     m, mi = scen.plant.m, len(header["inputs"])
     steps_total = data.shape[0]
     loop._prepare(steps_total / header["rate"])

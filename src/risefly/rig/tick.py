@@ -20,7 +20,9 @@ row) or ``CATCHUP`` (one controller step holding the last measurement, for a ski
 log row). A normal tick is ``READ | WRITE``; a late one is ``READ``, then one ``CATCHUP`` per skipped
 tick, then ``WRITE``. The controller is stepped at one place of the function in every mode, so a
 live tick, a catch-up step and ``risefly rig replay`` (which steps in ``CATCHUP`` mode) run the same
-machine code and agree bit for bit.
+machine code and agree bit for bit. With ``EXTERNAL`` added (``rig run --backend c``) the host has
+taken the sample with the exported C (:class:`risefly.export.binding.CFlightSample`) between a
+``READ`` and a ``WRITE`` call, and the tick only counts it.
 """
 
 from __future__ import annotations
@@ -49,8 +51,9 @@ from risefly.rig.protocol import (
 )
 
 DISARMED, ARMED, FAULT = 0, 1, 2
-#: phases of a call (``ist[I_MODE]``)
-READ, WRITE, CATCHUP = 1, 2, 4
+#: phases of a call (``ist[I_MODE]``); EXTERNAL: the controller sample was taken outside (the exported
+#: C of ``--backend c`` filled u_cmd, u_sat, y_m and x_m): count it, do not step
+READ, WRITE, CATCHUP, EXTERNAL = 1, 2, 4, 8
 #: faults (``ist[I_FAULT]``: the one latched by this call); the host formats their messages
 (FAULT_RANGE, FAULT_WATCHDOG, FAULT_BAD_RUN, FAULT_SILENT, FAULT_NONFINITE, FAULT_DONE, FAULT_LINK,
  FAULT_OVERRUN, FAULT_SIGNAL, FAULT_LOG) = range(1, 11)  # fmt: skip
@@ -181,13 +184,14 @@ def rig_tick(tag, data, buf, ds, meta, vals, ist, cfg, work, wire, params, state
     # ---- the controller: one call site for every mode (the same code for live, catch-up, replay)
     if mode & CATCHUP or (mode & WRITE and ist[I_STATE] == ARMED):
         k = min(ist[I_K_CTRL], um.shape[0] - 1)
-        flight_sample(
-            tag, params, state, k * dt, dt, y, _vec(work, ist, I_WORK, W_XM), um[k],
-            um[k - 1] if k else um[0], Am, Bm, C, Ad, Bd, _vec(work, ist, I_WORK, W_REF),
-            _vec(work, ist, I_WORK, W_REF), _vec(cfg, ist, I_CFG, C_LIMITS), ist[I_AW : I_AW + ist[I_NAW]],
-            u_cmd, u_sat, _vec(work, ist, I_WORK, W_YM), _vec(work, ist, I_WORK, W_E),
-            _vec(work, ist, I_WORK, W_NXT), _vec(work, ist, I_WORK, W_SAVED),
-        )  # fmt: skip
+        if not mode & EXTERNAL:
+            flight_sample(
+                tag, params, state, k * dt, dt, y, _vec(work, ist, I_WORK, W_XM), um[k],
+                um[k - 1] if k else um[0], Am, Bm, C, Ad, Bd, _vec(work, ist, I_WORK, W_REF),
+                _vec(work, ist, I_WORK, W_REF), _vec(cfg, ist, I_CFG, C_LIMITS), ist[I_AW : I_AW + ist[I_NAW]],
+                u_cmd, u_sat, _vec(work, ist, I_WORK, W_YM), _vec(work, ist, I_WORK, W_E),
+                _vec(work, ist, I_WORK, W_NXT), _vec(work, ist, I_WORK, W_SAVED),
+            )  # fmt: skip
         ist[I_K_CTRL] += 1
         flags |= F_STEPPED
     if mode & CATCHUP:
