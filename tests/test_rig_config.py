@@ -119,3 +119,8 @@ def test_udp_transport_runs(tmp_path):
     assert sum(1 for e in events if e["ev"] == "cmd" and e["armed"]) >= 200 - 5
     assert "rig: ARMED" in res.stderr and "p99 read->write=" in res.stderr  # the live status line
     assert sys.executable  # the subprocesses ran this interpreter
+
+
+def test_c_backend_of_a_controller_that_cannot_be_exported(capsys):
+    _one_line_exit_2(capsys, ["rig", "run", "--controller", "robust_selftuning", "--backend", "c",
+                              "--connect", "loop://"], "cannot be exported to C")  # fmt: skip
