@@ -269,3 +269,20 @@ def test_nominal_noise_with_a_drawn_zero_replays_without_noise(tmp_path):
     for r in range(3):
         rec, mt = single_run_metrics(sweep, values[r])
         assert_matches(cols, r, rec, mt)
+
+
+def test_montecarlo_prints_the_preflight_warnings_first_and_in_json(tmp_path, capsys):
+    # dt = 5 ms puts the robust law's roll channel past the sampled-data bound (issue's first case)
+    path = scenario_file(tmp_path, horizon=0.2, dt=0.005)
+    out = tmp_path / "o"
+    assert main(["montecarlo", path, "--draws", "200", "--out", str(out), "--json", "--no-progress"]) == 0
+    cap = capsys.readouterr()
+    payload = json.loads(cap.out)
+    assert any(w.startswith("roll_rate") and "sampled-data" in w for w in payload["warnings"]), payload["warnings"]
+    assert "risefly: warning: roll_rate" in cap.err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["warnings"] == payload["warnings"]
+    # the nominal scenario is clean at its own dt: no warning
+    path = scenario_file(tmp_path, horizon=0.2)
+    assert main(["montecarlo", path, "--draws", "200", "--out", str(tmp_path / "p"), "--json", "--no-progress"]) == 0
+    assert json.loads(capsys.readouterr().out)["warnings"] == []

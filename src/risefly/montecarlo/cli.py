@@ -59,8 +59,9 @@ def _clean(obj: Any) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``risefly montecarlo``; returns the exit code."""
-    from risefly.montecarlo.sweep import SweepSpec
+    from risefly.montecarlo.sweep import Sweep, SweepSpec
     from risefly.montecarlo.uncertainty import check_draws
+    from risefly.preflight import announce
 
     t0 = time.perf_counter()
     if args.draws is not None:
@@ -80,17 +81,20 @@ def run(args: argparse.Namespace) -> int:
         from risefly.montecarlo.runner import connect
 
         connect(args.scheduler).close()  # unreachable: one line, exit 2, before any work
+    sweeps = [Sweep(spec) for spec in specs]
+    warnings: list[str] = []  # pre-flight (risefly check) on each nominal scenario, before any run
+    for sweep in sweeps:
+        warnings += announce(sweep.scenario, prefix=f"{sweep.scenario.controller.name}: " if len(sweeps) > 1 else "")
     if args.method == "subset":
-        return _subset(args, specs, t0)
-    return _plain(args, specs, t0)
+        return _subset(args, sweeps, t0, warnings)
+    return _plain(args, sweeps, t0, warnings)
 
 
-def _plain(args: argparse.Namespace, specs: list, t0: float) -> int:
+def _plain(args: argparse.Namespace, sweeps: list, t0: float, warnings: list[str]) -> int:
     from risefly.montecarlo import store
     from risefly.montecarlo.report import worst_runs, write_html
     from risefly.montecarlo.runner import run_sweep
     from risefly.montecarlo.stats import summarize
-    from risefly.montecarlo.sweep import Sweep
 
     out = Path(args.out)
     summaries: dict[str, Any] = {}
@@ -98,11 +102,10 @@ def _plain(args: argparse.Namespace, specs: list, t0: float) -> int:
     worst: dict[str, list[Path]] = {}
     timing: dict[str, Any] = {}
     scenario_name = ""
-    for spec in specs:
-        sweep = Sweep(spec)
+    for sweep in sweeps:
         name = sweep.scenario.controller.name
         scenario_name = sweep.scenario.name
-        outcome = run_sweep(spec, out / name, args.scheduler, args.workers, progress=not args.no_progress)
+        outcome = run_sweep(sweep.spec, out / name, args.scheduler, args.workers, progress=not args.no_progress)
         frame = store.read_results(out / name, sweep.n_chunks)
         if len(frame) != sweep.draws or frame["run"].nunique() != sweep.draws:
             raise InputError(f"{out / name} holds {len(frame)} rows for {sweep.draws} runs; remove it and re-run")
@@ -121,6 +124,7 @@ def _plain(args: argparse.Namespace, specs: list, t0: float) -> int:
         "report": str(report),
         "controllers": {n: {**summaries[n], **timing[n], "worst_runs": [str(p) for p in worst[n]]} for n in summaries},
         "timing": {"total_s": time.perf_counter() - t0},
+        "warnings": warnings,
     }
     (out / "summary.json").write_text(json.dumps(_clean(payload), indent=1) + "\n")
     if args.json:
@@ -142,7 +146,7 @@ def _plain(args: argparse.Namespace, specs: list, t0: float) -> int:
     return 0
 
 
-def _subset(args: argparse.Namespace, specs: list, t0: float) -> int:
+def _subset(args: argparse.Namespace, sweeps: list, t0: float, warnings: list[str]) -> int:
     import numpy as np
 
     from risefly.montecarlo.rare import subset_simulation
@@ -150,8 +154,7 @@ def _subset(args: argparse.Namespace, specs: list, t0: float) -> int:
 
     results = {}
     threads = args.workers or os.cpu_count() or 1
-    for spec in specs:
-        sweep = Sweep(spec)
+    for sweep in sweeps:
         sweep.warm_up()
 
         def g(Z: np.ndarray, sweep: Sweep = sweep) -> np.ndarray:
@@ -172,6 +175,7 @@ def _subset(args: argparse.Namespace, specs: list, t0: float) -> int:
         "method": "subset",
         "controllers": results,
         "timing": {"total_s": time.perf_counter() - t0},
+        "warnings": warnings,
     }
     if args.json:
         print(json.dumps(_clean(payload)))

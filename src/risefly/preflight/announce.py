@@ -1,4 +1,4 @@
-"""The pre-flight warnings that ``simulate``, ``tune`` and ``reproduce`` print before running.
+"""The pre-flight warnings that ``simulate``, ``tune``, ``reproduce``, ``montecarlo`` and ``fly`` print first.
 
 A warning never stops a run; a check that fails for an unforeseen reason is skipped (the run is
 what the user asked for), and says so.
@@ -17,14 +17,17 @@ def scenario_warnings(sc: Any) -> list[str]:
     return warnings_of(check_scenario(sc))
 
 
-def announce(sc: Any, stream: TextIO | None = None) -> list[str]:
-    """Print the scenario's warnings on ``stream`` (default stderr), one line each; return them."""
+def announce(sc: Any, stream: TextIO | None = None, prefix: str = "") -> list[str]:
+    """Print the scenario's warnings on ``stream`` (default stderr), one line each; return them.
+
+    ``prefix`` starts every line (``montecarlo`` of several controllers names the controller).
+    """
     stream = stream or sys.stderr
     try:
-        lines = scenario_warnings(sc)
+        lines = [prefix + line for line in scenario_warnings(sc)]
     except Exception as exc:  # noqa: BLE001 (the check must never stop a run it only advises on)
         lines = []
-        stream.write(f"risefly: pre-flight check skipped ({type(exc).__name__}: {exc})\n")
+        stream.write(f"risefly: pre-flight check skipped ({prefix}{type(exc).__name__}: {exc})\n")
     for line in lines:
         stream.write(f"risefly: warning: {line}\n")
     return lines
