@@ -201,8 +201,10 @@ class RigLoop:
             tk.I_SILENT_TICKS: rig.silent_ticks,
             tk.I_MAX_BAD: rig.max_bad_frames,
             tk.I_FSIZE: proto.frame_size(n_meas),
-            tk.I_CMD_SEQ: 1,
-        }  # command seq 0 is the hello frame's: a repeated 0 is a duplicate to the device
+            tk.I_CMD_SEQ: 1,  # 0 is the hello frame's: a repeated 0 is a duplicate to the device
+            tk.I_SEQ: -1,  # no frame used yet (the log's seq and t_dev_us columns)
+            tk.I_T_DEV: -1,
+        }
         n_ref = 3 * ref.n if self.reads_ref else 0
         self.arrays = tk.TickArrays(plant.m, self.ctrl.m, len(rig.commands), ref.n, n_ref, self._cfg, ints,
                                     self.meas_pos, self.cmd_pos, self.anti_windup, self.width)  # fmt: skip
