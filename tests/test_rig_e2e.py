@@ -27,6 +27,7 @@ from risefly.scenario import load_scenario
 from signal_util import sigint_as_in_a_terminal
 
 CONTROLLERS = ("robust", "robust_optimal", "robust_adaptive", "nn_robust")
+NORMAL_PRIORITY = ("--rt-priority", "0")  # lockstep has no deadlines: no real-time priority needed
 
 
 def simulated_rms(controller: str) -> float:
@@ -38,12 +39,15 @@ def simulated_rms(controller: str) -> float:
 
 @pytest.mark.slow
 def test_lockstep_four_controllers_track_like_the_simulation(tmp_path):
-    # the four pairs run at once: lockstep is deterministic whatever the scheduling
+    # the four pairs run at once: lockstep is deterministic whatever the scheduling. At normal priority, as
+    # the emulated-rig study runs them: lockstep has no deadlines, and with SCHED_FIFO eight ping-ponging
+    # processes on 2 CPUs once left a runner silent past the device's 100 ms watchdog in a full-suite run
+    # (the real-time throttle is the suspect; it was not proven)
     emus, procs = [], []
     for name in CONTROLLERS:
-        emu = Emulator("twin_rotor_rig", tmp_path, "--lockstep", "--ideal", "--controller", name)
+        emu = Emulator("twin_rotor_rig", tmp_path, "--lockstep", "--ideal", "--controller", name, *NORMAL_PRIORITY)
         emus.append(emu)
-        cmd = [*CLI, "run", "twin_rotor_rig", "--controller", name, "--connect", emu.address]
+        cmd = [*CLI, "run", "twin_rotor_rig", "--controller", name, "--connect", emu.address, *NORMAL_PRIORITY]
         procs.append(subprocess.Popen([*cmd, "--lockstep", "--quiet", "--json"], stdout=subprocess.PIPE, text=True))
     outs = [p.communicate(timeout=300)[0] for p in procs]
     for emu in emus:
@@ -129,12 +133,12 @@ def test_lockstep_c_backend_commands_match_the_kernels_and_replay(tmp_path, name
         pytest.skip("no C compiler on this machine")
     data = {}
     for backend in ("numba", "c"):
-        emu = Emulator("twin_rotor_rig", tmp_path, "--lockstep", "--ideal", "--controller", name)
+        emu = Emulator("twin_rotor_rig", tmp_path, "--lockstep", "--ideal", "--controller", name, *NORMAL_PRIORITY)
         log = tmp_path / f"{backend}.rflog"
         try:
             out = subprocess.run(
                 [*CLI, "run", "twin_rotor_rig", "--controller", name, "--connect", emu.address, "--lockstep",
-                 "--quiet", "--json", "--duration", "5", "--backend", backend, "--log", str(log)],
+                 "--quiet", "--json", "--duration", "5", "--backend", backend, "--log", str(log), *NORMAL_PRIORITY],
                 capture_output=True, text=True, timeout=300,
             )  # fmt: skip
         finally:
