@@ -39,19 +39,21 @@ def simulated_rms(controller: str) -> float:
 
 @pytest.mark.slow
 def test_lockstep_four_controllers_track_like_the_simulation(tmp_path):
-    # the four pairs run at once: lockstep is deterministic whatever the scheduling. At normal priority, as
-    # the emulated-rig study runs them: lockstep has no deadlines, and with SCHED_FIFO eight ping-ponging
-    # processes on 2 CPUs once left a runner silent past the device's 100 ms watchdog in a full-suite run
-    # (the real-time throttle is the suspect; it was not proven)
-    emus, procs = [], []
+    # one pair after another, at normal priority, as the emulated-rig study runs them: lockstep has no
+    # deadlines, but the device keeps its 100 ms watchdog in real time, and four pairs at once on this
+    # 2-CPU machine twice left a frame unanswered past it in full-suite runs (with and without SCHED_FIFO;
+    # the suspect is the kernel worker that moves pty data, starved by eight busy processes)
+    procs, outs = [], []
     for name in CONTROLLERS:
         emu = Emulator("twin_rotor_rig", tmp_path, "--lockstep", "--ideal", "--controller", name, *NORMAL_PRIORITY)
-        emus.append(emu)
         cmd = [*CLI, "run", "twin_rotor_rig", "--controller", name, "--connect", emu.address, *NORMAL_PRIORITY]
-        procs.append(subprocess.Popen([*cmd, "--lockstep", "--quiet", "--json"], stdout=subprocess.PIPE, text=True))
-    outs = [p.communicate(timeout=300)[0] for p in procs]
-    for emu in emus:
-        emu.stop()
+        try:
+            proc = subprocess.run([*cmd, "--lockstep", "--quiet", "--json"], capture_output=True, text=True,
+                                  timeout=300)  # fmt: skip
+        finally:
+            emu.stop()
+        procs.append(proc)
+        outs.append(proc.stdout)
     for name, proc, out in zip(CONTROLLERS, procs, outs, strict=True):
         assert proc.returncode == 0, out
         res = json.loads(out)
