@@ -12,7 +12,7 @@ process, at each rate. Its on-time share is the ceiling of any loop of this desi
 (on a shared virtual machine the host deschedules the vCPU: a stall of a period or more is a missed
 tick however little the loop does), and its stall counts say how often that happens.
 
-    PYTHONPATH=src python3 benchmarks/bench_rig.py [--seconds 60] [--rates 1000,2000]
+    PYTHONPATH=src python3 benchmarks/bench_rig.py [--seconds 60] [--rates 1000,2000] [--backend numba|c]
 """
 
 from __future__ import annotations
@@ -108,13 +108,14 @@ def scenario(rate: float) -> str:
     return path
 
 
-def one_rate(rate: float, seconds: float) -> dict:
+def one_rate(rate: float, seconds: float, backend: str = "numba") -> dict:
     scen = scenario(rate)
     emu = subprocess.Popen([*CLI, "emulate", scen], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     address = emu.stdout.readline().strip()
+    cmd = [*CLI, "run", scen, "--connect", address, "--duration", str(seconds), "--quiet", "--json", "--backend"]
     try:
         res = subprocess.run(
-            [*CLI, "run", scen, "--connect", address, "--duration", str(seconds), "--quiet", "--json"],
+            [*cmd, backend],
             capture_output=True,
             text=True,
             timeout=seconds + 120,
@@ -136,6 +137,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--rates", default="1000,2000")
+    ap.add_argument("--backend", choices=("numba", "c"), default="numba", help="the runner's controller sample")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (1 min) at start")
     print(f"raw pty write of a 24-byte frame [us]:   {fmt(pty_write_cost())}")
@@ -143,10 +145,10 @@ def main() -> None:
         share, bare_missed = bare_loop(rate, min(args.seconds, 20.0))
         print(f"{rate:6.0f} Hz, bare deadline loop ({min(args.seconds, 20.0):g} s, no I/O, no work): "
               f"on time {share:.4%}, missed {bare_missed}: the machine's ceiling")  # fmt: skip
-        out = one_rate(rate, args.seconds)
+        out = one_rate(rate, args.seconds, args.backend)
         tm = out["timing"]
-        print(f"{rate:6.0f} Hz, {args.seconds:g} s ({out['reason']}): {tm['ticks']} ticks, missed {tm['missed']}, "
-              f"on time {tm['on_time_share']:.4%}, frames lost {tm['lost']}")  # fmt: skip
+        print(f"{rate:6.0f} Hz, {args.seconds:g} s, {args.backend} ({out['reason']}): {tm['ticks']} ticks, "
+              f"missed {tm['missed']}, on time {tm['on_time_share']:.4%}, frames lost {tm['lost']}")  # fmt: skip
         print(f"  read -> write latency [us]:   {fmt(tm['latency_us'])}")
         print(f"  |wake-up - deadline| [us]:    {fmt(tm['period_error_us'])}")
         m = out.get("metrics", {})

@@ -374,3 +374,35 @@ def test_c_structs_follow_the_declared_layouts(table72, name):
     for size_name, define in (("npairs", "NPAIRS"), ("nb", "NB")):
         if size_name in declared:
             assert declared[size_name] == lay.sizes[define][0]
+
+
+def test_flight_sample_bound_to_fixed_arrays_equals_sample_and_resets():
+    """CFlightSample.bind (the rig loop's per-tick call) computes what sample() does, bit for bit."""
+    from risefly.export.binding import CFlightSample
+
+    sc = load_scenario("osprey")
+    ref, m, n = sc.reference, sc.plant.m, sc.reference.n
+    lim = np.full(m, 0.3)
+    um = np.ascontiguousarray(ref.sample_inputs(np.arange(300) * sc.options.dt))
+    rng = np.random.default_rng(5)
+    Y = rng.normal(0.0, 0.05, (300, m))
+    outs = []
+    for bound in (False, True):
+        fs = CFlightSample(sc.controller, ref, sc.plant.C, sc.options.dt)
+        y, xm, ym, u, ua = np.zeros(m), np.zeros(n), np.zeros(m), np.zeros(m), np.zeros(m)
+        at = fs.bind(y, lim, xm, ym, u, ua)
+        rows = []
+        for k in range(300):
+            y[:] = Y[k]
+            if bound:
+                at(um.ctypes.data + k * um.strides[0])
+            else:
+                fs.sample(y, um[k], lim, xm, ym, u, ua)
+            rows.append(np.concatenate([u, ua, ym, xm]))
+            if k == 149:  # reset halfway: both variants restart from the initial state alike
+                fs.reset()
+        outs.append(np.array(rows))
+    np.testing.assert_array_equal(outs[0], outs[1])
+    assert np.abs(outs[1][:, :m]).max() > 0
+    with pytest.raises(ValueError, match="C-contiguous float64"):
+        fs.bind(np.zeros((m, 2))[:, 0], lim, xm, ym, u, ua)

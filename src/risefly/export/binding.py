@@ -18,6 +18,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -471,3 +472,25 @@ class CFlightSample:
         self.lib.rf_flight_sample(
             self._p, self._s, self._rp, self._rs, *(_ptr(a) for a in arrs), _ptr(y_m), _ptr(u), _ptr(u_app), _ptr(x_m)
         )
+
+    def bind(
+        self, y: np.ndarray, limits: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, u: np.ndarray, u_app: np.ndarray
+    ) -> Callable[[int], None]:
+        """:meth:`sample` on fixed arrays, as a function of the address of ``u_m`` only.
+
+        For a loop that samples every tick into the same arrays (``risefly rig run --backend c``):
+        the pointers are taken once, so a call costs one foreign call with integer arguments.
+        The arrays must stay alive and C-contiguous float64 (checked here).
+        """
+        arrays = (y, limits, x_m, y_m, u, u_app)
+        for a in arrays:
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError("bind() needs C-contiguous float64 arrays")
+        fn = ctypes.CFUNCTYPE(None, *[ctypes.c_void_p] * 11)(("rf_flight_sample", self.lib))
+        state = [ctypes.addressof(b) for b in (self._p, self._s, self._rp, self._rs)]
+        ay, al, axm, aym, au, aua = (a.ctypes.data for a in arrays)
+
+        def sample_at(u_m_address: int, _keep: tuple = (arrays, self)) -> None:
+            fn(*state, ay, u_m_address, al, aym, au, aua, axm)
+
+        return sample_at

@@ -230,6 +230,8 @@ class RigLoop:
         self.ist[tk.I_K_CTRL] = 0
         if self.c_sample is not None:
             self.c_sample.reset()
+            self._c_at = self.c_sample.bind(self.y, self.limits, v["xm"], self.ym, self.u_cmd, self.u_sat)
+            self._um_at, self._um_stride = self.um.ctypes.data, self.um.strides[0]
 
     @property
     def k_ctrl(self) -> int:
@@ -246,9 +248,8 @@ class RigLoop:
 
     def _c_sample(self) -> None:
         """The exported C's sample at t = k dt on y (fills u_cmd, u_sat, y_m, advances x_m)."""
-        v = self.arrays.views
         k = min(self.k_ctrl, self.um.shape[0] - 1)
-        self.c_sample.sample(self.y, self.um[k], self.limits, v["xm"], self.ym, self.u_cmd, self.u_sat)
+        self._c_at(self._um_at + k * self._um_stride)  # pointers bound once in _reset_controller
 
     def _step_controller(self, y: np.ndarray) -> None:
         """One controller sample at t = k dt holding ``y`` (fills u_cmd, u_sat, y_m), as a catch-up tick."""
