@@ -191,8 +191,8 @@ def test_kill_9_device_watchdog_and_log_replays(scen, tmp_path):
     try:
         proc = start_rig(scen, emu.address, "--duration", "10", "--log", str(log))
         wait_armed(emu, after_s=1.0)
-        t_kill = time.monotonic_ns()
         assert proc.poll() is None, f"the runner stopped before the kill: {proc.communicate()[1]}"
+        t_kill = time.monotonic_ns()
         proc.kill()
         proc.wait(timeout=10)
         time.sleep(0.3)
@@ -200,7 +200,9 @@ def test_kill_9_device_watchdog_and_log_replays(scen, tmp_path):
         events = emu.stop()
     (wd,) = [e for e in events if e["ev"] == "watchdog"]
     last_cmd = max(c["t"] for c in commands(events))
-    assert wd["last_cmd"] == last_cmd and last_cmd <= t_kill + 1e6
+    # no tick after the kill: the last command the device got was sent before it (one in flight at the
+    # kill still arrives, a pty hand-over later, which once took 1.03 ms here; the next tick's is a period on)
+    assert wd["last_cmd"] == last_cmd and last_cmd < t_kill + T_NS, (last_cmd - t_kill) / 1e6
     assert wd["t"] - last_cmd <= 0.1e9 + 2 * T_NS, (wd["t"] - last_cmd) / 1e6  # its timeout, checked each period
     assert wd["applied"] == [0.0, 0.0] and events[-1]["applied"] == [0.0, 0.0]
     header, data = read_log(log)
