@@ -298,7 +298,7 @@ class RigLoop:
         while not ist[tk.I_PENDING]:
             self.link.write(hello)  # a UDP device learns the host's address from it
             if self.link.wait(0.1):
-                count, _ = proto._feed_entry(self.link.read(), 0, dec.buffer, dec.state, self.meta, self.vals)
+                count = dec.feed_newest(self.link.read(), self.meta, self.vals)
                 ist[tk.I_PENDING] = count > 0  # the newest frame waits in meta/vals for the first tick
             if self._stop_signal or time.perf_counter_ns() - t_start > 3e9:
                 gc.enable()

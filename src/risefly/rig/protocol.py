@@ -364,9 +364,6 @@ class Decoder:
     _ROWS = 64
 
     def __init__(self, kind: int | None = None, n_values: int | None = None, restart_window: int = 1000) -> None:
-        self.kind = kind
-        self.n_values = n_values
-        self.restart_window = restart_window
         self.state = np.zeros(D_SIZE, dtype=np.int64)
         self.state[D_KIND] = kind or 0
         self.state[D_N_VALUES] = -1 if n_values is None else n_values
@@ -389,6 +386,13 @@ class Decoder:
     def bad_in_row(self) -> int:
         """Consecutive bad frames since the last valid one (the host's "bad frames in a row")."""
         return int(self.state[D_BAD_IN_ROW])
+
+    def feed_newest(self, data: bytes, meta: np.ndarray, vals: np.ndarray) -> int:
+        """Decode ``data`` keeping only the newest frame, in one-row ``meta`` / ``vals``; returns the count.
+
+        What the rig loop's compiled tick does with each read (the same compiled decoder).
+        """
+        return _feed_entry(data, 0, self.buffer, self.state, meta, vals)[0]
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
         """Append ``data`` and return the complete valid frames it finishes, oldest first."""
