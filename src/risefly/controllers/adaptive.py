@@ -63,7 +63,7 @@ PARAMS = ROBUST_PARAMS.extend(
     "adaptive_params",
     Field("C", "m*n", "the known output matrix, row-major"),
     Field("npairs", dim=True, doc="number of structural (C A) pairs (output, state)"),
-    Field("pair_k", "npairs", "state index k of each pair: Sigma holds x_m'_k"),
+    Field("pair_k", "npairs", "state index k of each pair: Sigma holds x_m'_k", structure=True),
     *learning_param_fields(Q),
 )
 STATE = ROBUST_STATE.extend("adaptive_state", *learning_state_fields(Q), Field("sigma", Q, "Sigma of (5.19), scratch"))

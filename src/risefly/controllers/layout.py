@@ -50,12 +50,17 @@ class Field:
         What the field holds (with its equation number).
     dim : bool
         A scalar holding the dimension ``name`` that later sizes may use.
+    structure : bool
+        The same in every run of a batch (a mode, the plant's structure: rows, pairs); the batched
+        engine reads it once per group of runs (:mod:`risefly.montecarlo.lanegen`) and refuses a
+        batch whose runs differ in it. Dimension fields are structure too.
     """
 
     name: str
     size: str = "1"
     doc: str = ""
     dim: bool = False
+    structure: bool = False
 
     def names(self) -> list[str]:
         """Dimension names the size expression uses."""
@@ -109,6 +114,10 @@ class Layout:
     def extend(self, name: str, *fields: Field) -> Layout:
         """A new layout: this one's fields followed by ``fields`` (a subclass's vector)."""
         return Layout(name, self.fields + tuple(fields), mutable=self.mutable)
+
+    def structural(self) -> frozenset[str]:
+        """Names of the fields that are the same in every run of a batch (dimensions included)."""
+        return frozenset(f.name for f in self.fields if f.structure or f.dim)
 
     def field(self, name: str) -> Field:
         """The field called ``name``."""
@@ -216,5 +225,7 @@ class Layout:
         lines.append(f"    return {self.name}_index({', '.join('f_' + f.name for f in self.fields)})")
         namespace: dict[str, Any] = {f"{self.name}_index": self.index_type}
         exec(compile("\n".join(lines), f"<layout {self.name} index>", "exec"), namespace)  # from the fields
-        self._index = njit(nogil=True, inline="always")(namespace[f"{self.name}_at"])
+        at = namespace[f"{self.name}_at"]
+        at.risefly_layout = self  # what kernel_source.index_layout reads back
+        self._index = njit(nogil=True, inline="always")(at)
         return self._index

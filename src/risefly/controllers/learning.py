@@ -78,7 +78,7 @@ def learning_param_fields(q: str) -> tuple[Field, ...]:
     """Parameter fields of the learning feedforward for a feature vector of ``q`` entries."""
     return (
         Field("nb", dim=True, doc="number of blocks of Y"),
-        Field("rows", "nb", "row of Y of each block"),
+        Field("rows", "nb", "row of Y of each block", structure=True),
         Field("Gamma", f"nb*({q})", "diagonal of the learning gain (5.8)/(6.13)"),
         Field("bound", f"nb*({q})", "projection box |psi_hat_i| <= bound_i"),
     )

@@ -44,7 +44,8 @@ MAX_OWN_KIND = 64
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
-def _own(cls: Any) -> bool:
+def own(cls: Any) -> bool:
+    """Whether a controller class is one of risefly's own laws (numbered by hand, below ``MAX_OWN_KIND``)."""
     return cls.__module__ == "risefly" or cls.__module__.startswith("risefly.")
 
 
@@ -64,7 +65,7 @@ def register(cls: Any) -> None:
     name = cls.name
     if not isinstance(name, str) or not _IDENTIFIER.fullmatch(name):  # it names C symbols (rf_<name>_step)
         raise TypeError(f"controller class {cls.__qualname__}: name must match [A-Za-z_][A-Za-z0-9_]*, got {name!r}")
-    if _own(cls):
+    if own(cls):
         kind = cls.kind
         if not isinstance(kind, int) or not 1 <= kind < MAX_OWN_KIND:
             raise TypeError(f"controller {name}: kind must be an int in 1..{MAX_OWN_KIND - 1}, got {kind!r}")
@@ -75,14 +76,14 @@ def register(cls: Any) -> None:
                             "kind out (the registry assigns a law outside risefly its tag)")  # fmt: skip
         kind = cls.kind = _assigned_kind(cls)
     old = CONTROLLERS.get(name)
-    if old is not None and not _own(old) and old.__module__ == cls.__module__:  # the module was reloaded
+    if old is not None and not own(old) and old.__module__ == cls.__module__:  # the module was reloaded
         del KERNELS[old.kind], _KIND_OWNER[old.kind]
     elif old is not None and old.kind != kind:
         raise TypeError(f"controller name {name!r} is already registered (by {old.__module__}.{old.__qualname__}); "
                         "rename one of them")  # fmt: skip
     if kind in _KIND_OWNER and _KIND_OWNER[kind] != name:
         raise TypeError(f"controller {name}: kind {kind} is already used by {_KIND_OWNER[kind]}"
-                        + ("" if _own(cls) else " (their 24-bit tags collide: rename one class)"))  # fmt: skip
+                        + ("" if own(cls) else " (their 24-bit tags collide: rename one class)"))  # fmt: skip
     _KIND_OWNER[kind] = name
     CONTROLLERS[name] = cls
     KERNELS[kind] = cls.kernel
@@ -134,6 +135,14 @@ def _entry_point(name: str) -> str | None:
 
     found = [ep.value for ep in entry_points(group="risefly.controllers") if ep.name == name]
     return found[0].replace(" ", "") if found else None
+
+
+def controller_of_kind(kind: int) -> Any:
+    """The controller class of ``kind``."""
+    for cls in CONTROLLERS.values():
+        if cls.kind == kind:
+            return cls
+    raise KeyError(f"no controller has kind {kind}")
 
 
 def flyable() -> tuple[str, ...]:

@@ -29,7 +29,7 @@ SGN, TANH = 0, 1
 PARAMS = Layout(
     "robust_params",
     [
-        Field("mode", doc="0: Sgn(e) (3.17), 1: tanh(k e) (Sec. 3.5)"),
+        Field("mode", doc="0: Sgn(e) (3.17), 1: tanh(k e) (Sec. 3.5)", structure=True),
         Field("tanh_gain", doc="k of tanh(k e)"),
         Field("D", "m", "signs of the SDU decomposition of CB (3.6)"),
         Field("K", "m", "diagonal of K (3.18)"),

@@ -30,17 +30,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from risefly.controllers.adaptive import adaptive_params_at, adaptive_state_at
-from risefly.controllers.dispatch import controller_step
-from risefly.controllers.learning import tanh_fast
-from risefly.controllers.lqr import lqr_params_at, lqr_state_at
-from risefly.controllers.mackunis import mackunis_params_at, mackunis_state_at
-from risefly.controllers.neural import neural_params_at, neural_state_at
-from risefly.controllers.optimal import optimal_params_at
-from risefly.controllers.pid import pid_params_at, pid_state_at
-from risefly.controllers.robust import robust_params_at, robust_state_at
+from typing import NamedTuple
+
+from numba.extending import overload
+
+from risefly.controllers.dispatch import tag_kind
+from risefly.controllers.registry import controller_of_kind
 from risefly.engine.kernel import RECORD_ROW, _nl, _row, _row_at, _row_of, run_loop
-from risefly.jit import exact_helper, lane, loop
+from risefly.jit import FAST, exact_helper, lane, loop
+from risefly.montecarlo.lanegen import lanes_for
 from risefly.noise import noise_sample
 
 #: Runs per structure-of-arrays group (measured on the Osprey: 64 lanes 0.36 ms/run, 32 0.47, 8 0.61, 4 0.66).
@@ -139,355 +137,102 @@ def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_
                 dx[i, ll] += dv[i, ll]
 
 
-@lane
-def _robust_lanes(cp, cs, dt, e, u, L):
-    """The robust law (3.16)-(3.17) of :func:`risefly.controllers.robust.robust_step`, lanes innermost.
+def lane_step(tag, kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L):  # noqa: D103 (see the overload)
+    raise NotImplementedError("lane_step runs inside compiled code")
 
-    ``cp`` (params, L) and ``cs`` (state, L) hold each lane's column of the robust layouts
-    (fields found by name, :data:`risefly.controllers.robust.PARAMS`/``STATE``); the arithmetic is
-    the same expression for expression, so it vectorises across lanes.
+
+@overload(lane_step, inline="always", fastmath=FAST)
+def _lane_step(tag, kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L):
+    """The generated lanes (:mod:`risefly.montecarlo.lanegen`) of the law ``tag`` names, picked at typing time.
+
+    risefly's own laws share one tag and one switch on ``kind`` (so ``run_batch`` compiles once for
+    all of them); a user's law has a tag, and machine code, of its own.
     """
-    m = e.shape[0]
-    P = robust_params_at(cp, m)
-    S = robust_state_at(cs, m)
-    for ll in range(L):
-        if cs[S.started, ll] == 0.0:
-            for i in range(m):
-                cs[S.e0 + i, ll] = e[i, ll]
-                cs[S.int_e + i, ll] = 0.0
-                cs[S.Pi + i, ll] = 0.0
-            cs[S.started, ll] = 1.0
-    all_sgn = True
-    for ll in range(L):
-        if cp[P.mode, ll] != 0.0:
-            all_sgn = False
-    for i in range(m):
-        if all_sgn:  # no tanh call in the loop: it vectorises
-            for ll in range(L):
-                d = cp[P.D + i, ll]
-                k = cp[P.K + i, ll]
-                lam = cp[P.Lambda + i, ll]
-                beta = cp[P.beta + i, ll]
-                ei = e[i, ll]
-                integ = cs[S.int_e + i, ll]
-                pi = cs[S.Pi + i, ll]
-                u[i, ll] = -d * k * (ei - cs[S.e0 + i, ll] + lam * integ) - d * pi
-                s = 1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)
-                cs[S.int_e + i, ll] = integ + dt * ei
-                cs[S.Pi + i, ll] = pi + dt * beta * s
-        else:
-            for ll in range(L):
-                d = cp[P.D + i, ll]
-                k = cp[P.K + i, ll]
-                lam = cp[P.Lambda + i, ll]
-                beta = cp[P.beta + i, ll]
-                ei = e[i, ll]
-                integ = cs[S.int_e + i, ll]
-                pi = cs[S.Pi + i, ll]
-                u[i, ll] = -d * k * (ei - cs[S.e0 + i, ll] + lam * integ) - d * pi
-                s = (
-                    (1.0 * (ei > 0.0) - 1.0 * (ei < 0.0))
-                    if cp[P.mode, ll] == 0.0
-                    else np.tanh(cp[P.tanh_gain, ll] * ei)
-                )
-                cs[S.int_e + i, ll] = integ + dt * ei
-                cs[S.Pi + i, ll] = pi + dt * beta * s
+    module, entry = lanes_for(controller_of_kind(tag_kind(tag)))
+    fn = getattr(module.module, entry)
+    if entry == "switch":
+
+        def impl(tag, kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L):
+            fn(kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L)
+
+    else:
+
+        def impl(tag, kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L):
+            fn(params, state, t, dt, e, y, ym, ref, x, u, scr, L)
+
+    return impl
 
 
-@lane
-def _optimal_lanes(cp, e, u, L):
-    """The optimal part of (4.19), u -= D R^-1 e, of :func:`risefly.controllers.optimal.optimal_step`, lanes innermost.
+class BatchPlant(NamedTuple):
+    """The plants of a batch: per run ``Avals[r]`` the entries of A at (Ar, Ac), ``Bvals[r]`` of B at (Br, Bc),
+    ``gpar[r]`` the gust parameters ([enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]),
+    ``dvec[r]`` an additive x' term switched on for ``dwin[0] <= t < dwin[1]`` when ``dwin[2]``,
+    ``nstd[r]``/``nseed[r]`` the sensor noise's standard deviations and seed (:mod:`risefly.noise`: the
+    controller reads y + v, the sums use the true y), ``x0[r]``; shared: C, the nonlinear terms ``nl``
+    and the gust direction ``gvec``."""
 
-    Run after :func:`_robust_lanes` (W_hat of (4.20) is the robust bracket); the same sums in the same order.
-    """
-    m = e.shape[0]
-    P = optimal_params_at(cp, m)
-    for i in range(m):
-        for ll in range(L):
-            acc = 0.0
-            for j in range(m):
-                acc += cp[P.Rinv + i * m + j, ll] * e[j, ll]
-            u[i, ll] -= cp[P.D + i, ll] * acc
-
-
-@lane
-def _pid_lanes(cp, cs, dt, e, y, ym, u, L):
-    """The PID rate law of :func:`risefly.controllers.pid.pid_step`, lanes innermost (the same expressions)."""
-    m = e.shape[0]
-    P = pid_params_at(cp, m)
-    S = pid_state_at(cs, m)
-    for ll in range(L):
-        if cs[S.started, ll] == 0.0:
-            for i in range(m):
-                cs[S.I + i, ll] = 0.0
-                cs[S.y_prev + i, ll] = y[i, ll]
-                cs[S.v + i, ll] = 0.0
-            cs[S.started, ll] = 1.0
-    for i in range(m):
-        for ll in range(L):
-            a = dt / (cp[P.tau_d, ll] + dt)
-            umax = cp[P.u_max + i, ll]
-            err = -e[i, ll]
-            raw = -(y[i, ll] - cs[S.y_prev + i, ll]) / dt
-            v = cs[S.v + i, ll] + a * (raw - cs[S.v + i, ll])
-            integ = cs[S.I + i, ll]
-            core = cp[P.Kp + i, ll] * err + integ + cp[P.Kd + i, ll] * v + cp[P.Kff + i, ll] * ym[i]
-            out = min(max(core, -umax), umax)
-            u[i, ll] = cp[P.D + i, ll] * out
-            saturated_same_way = (core >= umax and err > 0.0) or (core <= -umax and err < 0.0)
-            imax = cp[P.i_max + i, ll]
-            stepped = min(max(integ + dt * cp[P.Ki + i, ll] * err, -imax), imax)
-            cs[S.I + i, ll] = integ if saturated_same_way else stepped
-            cs[S.y_prev + i, ll] = y[i, ll]
-            cs[S.v + i, ll] = v
+    Avals: np.ndarray
+    Ar: np.ndarray
+    Ac: np.ndarray
+    Bvals: np.ndarray
+    Br: np.ndarray
+    Bc: np.ndarray
+    C: np.ndarray
+    nl: tuple
+    gvec: np.ndarray
+    gpar: np.ndarray
+    dvec: np.ndarray
+    dwin: np.ndarray
+    nstd: np.ndarray
+    nseed: np.ndarray
+    x0: np.ndarray
 
 
-@lane
-def _lqr_lanes(cp, cs, dt, e, ref, x, u, acc, L):
-    """The oracle LQR servo of :func:`risefly.controllers.lqr.lqr_step`, lanes innermost.
+class BatchLaw(NamedTuple):
+    """The controller of a batch: its tag and kind (:func:`lane_step`), per-run parameters and initial
+    states (rows), and the rows of scratch its lanes use (:meth:`risefly.montecarlo.lanegen.LaneModule.scratch_rows`)."""
 
-    ``x`` (n, L) the plant states; the single-run kernel's sums over j in the same order.
-    ``acc``: (L,) scratch; the state dimension read from lane 0.
-    """
-    m = e.shape[0]
-    P = lqr_params_at(cp[:, 0], m)
-    S = lqr_state_at(cs, m)
-    n = P.n
-    for ll in range(L):
-        cs[S.started, ll] = 1.0
-    for i in range(m):
-        for ll in range(L):
-            acc[ll] = 0.0
-        for j in range(n):
-            rj = ref[j]
-            rdj = ref[n + j]
-            for ll in range(L):
-                a = acc[ll] - cp[P.Kx + i * n + j, ll] * (x[j, ll] - rj)
-                acc[ll] = a + (cp[P.F1 + i * n + j, ll] * rdj - cp[P.F2 + i * n + j, ll] * rj)
-        for j in range(m):
-            for ll in range(L):
-                acc[ll] -= cp[P.Kxi + i * m + j, ll] * cs[S.xi + j, ll]
-        for ll in range(L):
-            u[i, ll] = acc[ll]
-    for i in range(m):
-        for ll in range(L):
-            cs[S.xi + i, ll] += dt * e[i, ll]
+    tag: tuple
+    kind: int
+    params: np.ndarray
+    state0: np.ndarray
+    scratch_rows: int
 
 
-@lane
-def _learning_lanes(cp, cs, P, S, first, dt, e, D, Lam, f, u, de, le, acc, L):
-    """:func:`risefly.controllers.learning.learning_feedforward` (5.7)/(6.12), lanes innermost.
+class BatchOptions(NamedTuple):
+    """Shared settings: the reference outputs ``ym_tab[k]`` and signals ``sig_tab[k]`` (empty rows when the
+    law reads none), the actuator ``limits`` (on, saturation, rate), the integrator, ``dt``, substeps,
+    samples, the divergence bound and ``k_tail``, the first sample of the steady-state window."""
 
-    ``e``, ``D``, ``Lam``, ``f``, ``u``: (., L) views of the error, gains, features and output;
-    ``first``: 1 on a lane's first sample; ``P``, ``S`` the controller's offsets (its learning
-    fields among them), the block rows read from lane 0. The same sums in the same order.
-    """
-    m = e.shape[0]
-    nb = P.nb
-    q = f.shape[0]
-    p = nb * q
-    for ll in range(L):
-        if first[ll] != 0.0:
-            for j in range(p):
-                cs[S.G + j, ll] = 0.0
-            for i in range(m):
-                cs[S.Xi + i, ll] = 0.0
-    for i in range(m):
-        for ll in range(L):
-            u[i, ll] -= D[i, ll] * cs[S.Xi + i, ll]
-    # one pass per block: G_k, psi_hat_k = Proj(Gamma G_k), and Xi_{k+1} = Xi_k + dt Y_k psi_hat_k
-    for b in range(nb):
-        i = int(cp[P.rows + b, 0])
-        for ll in range(L):
-            f0 = first[ll] != 0.0
-            de[ll] = 0.0 if f0 else e[i, ll] - cs[S.e_prev + i, ll]
-            le[ll] = 0.0 if f0 else dt * Lam[i, ll] * cs[S.e_prev + i, ll]
-            acc[ll] = 0.0
-        for l in range(q):
-            k = b * q + l
-            for ll in range(L):
-                fl = f[l, ll]
-                g = cs[S.G + k, ll] + fl * de[ll] + cs[S.f_prev + l, ll] * le[ll]
-                cs[S.G + k, ll] = g
-                lim = cp[P.bound + k, ll]
-                acc[ll] += fl * min(max(cp[P.Gamma + k, ll] * g, -lim), lim)
-        for ll in range(L):
-            cs[S.Xi + i, ll] += dt * acc[ll]
-    for l in range(q):
-        for ll in range(L):
-            cs[S.f_prev + l, ll] = f[l, ll]
-    for i in range(m):
-        for ll in range(L):
-            cs[S.e_prev + i, ll] = e[i, ll]
-
-
-@lane
-def _adaptive_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
-    """The robust adaptive law (5.5)-(5.8) of :func:`risefly.controllers.adaptive.adaptive_step`, lanes innermost.
-
-    The robust bracket by :func:`_robust_lanes`, then Sigma (5.19) and the sampled learning update
-    (5.7) with the feedforward -D Xi of :func:`risefly.controllers.learning.learning_feedforward`,
-    each sum over the same index in the same order. ``first``, ``de``, ``le``, ``acc``: (L,) scratch.
-    The structure (dimensions, block rows, pair indices) is read from lane 0: it comes from the
-    plant's structure, the same for every run of a batch.
-    """
-    m = e.shape[0]
-    n = ref.shape[0] // 3
-    c0 = cp[:, 0]
-    P = adaptive_params_at(c0, m, n)
-    S = adaptive_state_at(cs[:, 0], m, P.nb, P.npairs)
-    for ll in range(L):
-        first[ll] = cs[S.started, ll] == 0.0
-    _robust_lanes(cp, cs, dt, e, u, L)
-    q = m + P.npairs
-    for j in range(m):
-        for ll in range(L):
-            a = 0.0
-            for k in range(n):
-                a += cp[P.C + j * n + k, ll] * ref[2 * n + k]
-            cs[S.sigma + j, ll] = -a
-    for t_ in range(P.npairs):
-        v = ref[n + int(c0[P.pair_k + t_])]
-        for ll in range(L):
-            cs[S.sigma + m + t_, ll] = v
-    _learning_lanes(cp, cs, P, S, first, dt, e, cp[P.D : P.D + m], cp[P.Lambda : P.Lambda + m],
-                    cs[S.sigma : S.sigma + q], u, de, le, acc, L)  # fmt: skip
-
-
-@lane
-def _neural_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
-    """The neural-network law (6.5), (6.11)-(6.13) of :func:`risefly.controllers.neural.neural_step`, lanes innermost.
-
-    The robust bracket by :func:`_robust_lanes`, sigma(x_d) (6.11) (the reference signals are the
-    same in every lane), then :func:`_learning_lanes`. ``first``, ``de``, ``le``, ``acc``: (L,)
-    scratch; dimensions and block rows read from lane 0.
-    """
-    m = e.shape[0]
-    n = ref.shape[0] // 3
-    q = 3 * n
-    P = neural_params_at(cp[:, 0], m, n)
-    S = neural_state_at(cs[:, 0], m, P.nb, n)
-    for ll in range(L):
-        first[ll] = cs[S.started, ll] == 0.0
-    _robust_lanes(cp, cs, dt, e, u, L)
-    for k in range(q):
-        v = tanh_fast(ref[k])
-        for ll in range(L):
-            cs[S.sigma + k, ll] = v
-    _learning_lanes(cp, cs, P, S, first, dt, e, cp[P.D : P.D + m], cp[P.Lambda : P.Lambda + m],
-                    cs[S.sigma : S.sigma + q], u, de, le, acc, L)  # fmt: skip
-
-
-@lane
-def _mackunis_lanes(cp, cs, dt, e, ref, u, first, de, le, acc, L):
-    """The MacKunis (2009) law (3.35) of :func:`risefly.controllers.mackunis.mackunis_step`, lanes innermost.
-
-    e_M = -e, the learning term int Y_A theta_hat_A by :func:`_learning_lanes` (D = -I, alpha),
-    then the inversion Omega_hat^-1 [...] with the single-run kernel's sums in the same order.
-    ``first``, ``de``, ``le``, ``acc``: (L,) scratch; dimensions and block rows read from lane 0.
-    """
-    m = e.shape[0]
-    n = ref.shape[0] // 3
-    q = 2 * n
-    P = mackunis_params_at(cp[:, 0], m, n)
-    S = mackunis_state_at(cs[:, 0], m, P.nb, n)
-    for ll in range(L):
-        first[ll] = cs[S.started, ll] == 0.0
-    for i in range(m):
-        for ll in range(L):
-            cs[S.eM + i, ll] = -e[i, ll]
-            if first[ll] != 0.0:
-                cs[S.e0 + i, ll] = -e[i, ll]
-                cs[S.Iu + i, ll] = 0.0
-                cs[S.Iy + i, ll] = 0.0
-                cs[S.Is + i, ll] = 0.0
-    for ll in range(L):
-        cs[S.started, ll] = 1.0
-    for k in range(n):
-        v = ref[k]
-        w = ref[n + k]
-        for ll in range(L):
-            cs[S.f + k, ll] = v
-            cs[S.f + n + k, ll] = w
-    for i in range(m):
-        for ll in range(L):
-            cs[S.ff + i, ll] = 0.0
-    _learning_lanes(cp, cs, P, S, first, dt, cs[S.eM : S.eM + m], cp[P.minus_ones : P.minus_ones + m],
-                    cp[P.alpha : P.alpha + m], cs[S.f : S.f + q], cs[S.ff : S.ff + m], de, le, acc, L)  # fmt: skip
-    for i in range(m):
-        for ll in range(L):
-            a = 0.0
-            for j in range(m):
-                bracket = cp[P.ks1 + j, ll] * (cs[S.eM + j, ll] - cs[S.e0 + j, ll]) + cs[S.Iy + j, ll] \
-                    + cs[S.Is + j, ll] + cs[S.ff + j, ll]  # fmt: skip
-                a += cp[P.Omega_inv + i * m + j, ll] * bracket
-            u[i, ll] = -cp[P.alpha + i, ll] * cs[S.Iu + i, ll] + a
-    for i in range(m):
-        for ll in range(L):
-            ei = cs[S.eM + i, ll]
-            s = 1.0 * (ei > 0.0) - 1.0 * (ei < 0.0)
-            cs[S.Iu + i, ll] += dt * u[i, ll]
-            cs[S.Iy + i, ll] += dt * cp[P.alpha + i, ll] * cp[P.ks1 + i, ll] * ei
-            cs[S.Is + i, ll] += dt * cp[P.beta + i, ll] * s
+    ym_tab: np.ndarray
+    sig_tab: np.ndarray
+    limits: tuple
+    rk4: bool
+    dt: float
+    substeps: int
+    n_steps: int
+    bound: float
+    k_tail: int
 
 
 @loop
-def run_batch(
-    Avals,
-    Ar,
-    Ac,
-    Bvals,
-    Br,
-    Bc,
-    C,
-    nl,
-    gvec,
-    gpar,
-    dvec,
-    dwin,
-    nstd,
-    nseed,
-    ym_tab,
-    sig_tab,
-    reads_ref,
-    kind,
-    lanes_law,
-    cparams,
-    cstate0,
-    limits,
-    rk4,
-    x0,
-    dt,
-    substeps,
-    n_steps,
-    bound,
-    k_tail,
-    lanes,
-    out,
-):
-    """Run ``x0.shape[0]`` closed loops; write each run's raw sums into ``out`` (runs, raw_width(m)).
+def run_batch(plant, law, options, out):
+    """Run ``plant.x0.shape[0]`` closed loops; write each run's raw sums into ``out`` (runs, raw_width(m)).
 
-    Per run r: ``Avals[r]`` the entries of A at (Ar, Ac), ``Bvals[r]`` of B at (Br, Bc), ``gpar[r]``
-    the gust parameters ([enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]),
-    ``dvec[r]`` an additive x' term switched on for ``dwin[0] <= t < dwin[1]`` when ``dwin[2]``,
-    ``nstd[r]``/``nseed[r]`` the sensor noise's standard deviations and seed (:mod:`risefly.noise`:
-    the controller reads y + v, the sums use the true y),
-    ``cparams[r]``/``cstate0[r]`` the controller's parameters and initial state, ``x0[r]``.
-    Shared: C, the nonlinear terms ``nl``, the gust direction ``gvec``, the reference outputs
-    ``ym_tab[k]`` and signals ``sig_tab[k]`` (read when ``reads_ref``), limits; J is formed afterwards
-    from the means and squared deviations.
-    ``k_tail``: first sample of the steady-state window. ``lanes_law``: 1 runs the robust law
-    across lanes (:func:`_robust_lanes`), 2 the robust optimal law (then :func:`_optimal_lanes`), 3 the
-    robust adaptive law (:func:`_adaptive_lanes`), 4 MacKunis' (:func:`_mackunis_lanes`), 5 the neural
-    network robust law (:func:`_neural_lanes`), 6 PID (:func:`_pid_lanes`), 7 LQR (:func:`_lqr_lanes`),
-    0 calls the controller's kernel lane by lane.
+    :class:`BatchPlant`, :class:`BatchLaw` and :class:`BatchOptions` say what each run has of its own
+    and what is shared; J is formed afterwards from the means and squared deviations. The law runs
+    across lanes by its generated lanes (:func:`lane_step`).
     """
+    Avals, Ar, Ac, Bvals, Br, Bc, C, nl, gvec, gpar, dvec, dwin, nstd, nseed, x0 = plant
+    cparams = law.params
+    cstate0 = law.state0
+    ym_tab, sig_tab, limits, rk4, dt, substeps, n_steps, bound, k_tail = options
     R_ = x0.shape[0]
     n = x0.shape[1]
     m = C.shape[0]
     L = LANES  # a compile-time constant: the lane loops unroll into whole SIMD vectors
-    P = cparams.shape[1]
-    S = cstate0.shape[1]
+    n_params = cparams.shape[1]
+    n_state = cstate0.shape[1]
     W = 6 * m
     lim_on, u_sat, u_rate = limits
     nA = Ar.shape[0]
@@ -538,22 +283,12 @@ def run_batch(
     Bv = np.zeros((nB, L))
     gp = np.zeros((7, L))
     dv = np.zeros((n, L))
-    cp = np.zeros((L, P))
-    cs = np.zeros((L, S))
-    cpT = np.zeros((P, L))
-    csT = np.zeros((S, L))
+    cpT = np.zeros((n_params, L))  # each run's controller vectors as a column, lanes innermost
+    csT = np.zeros((n_state, L))
     acc = np.zeros((W, L))
     bad = np.zeros(L)
     active = np.zeros(L, dtype=np.bool_)
-    e1 = np.zeros(m)
-    y1 = np.zeros(m)
-    u1 = np.zeros(m)
-    x1 = np.zeros(n)
-    nothing = np.empty(0)
-    lf = np.zeros(L)  # scratch of the lane laws
-    lde = np.zeros(L)
-    lle = np.zeros(L)
-    lacc = np.zeros(L)
+    scr = np.zeros((law.scratch_rows, L))  # the lanes' per-run scalars that outlive one lane loop
     h = dt / substeps
     hh = 0.5 * h
     for g0 in range(0, R_, L):
@@ -572,11 +307,9 @@ def run_batch(
             for i in range(m):
                 sd[i, ll] = nstd[r, i]
             seeds[ll] = nseed[r]
-            for k in range(P):
-                cp[ll, k] = cparams[r, k]
+            for k in range(n_params):
                 cpT[k, ll] = cparams[r, k]
-            for k in range(S):
-                cs[ll, k] = cstate0[r, k]
+            for k in range(n_state):
                 csT[k, ll] = cstate0[r, k]
             for i in range(m):
                 u[i, ll] = 0.0
@@ -611,35 +344,7 @@ def run_batch(
                     for ll in range(L):
                         yn[i, ll] = y[i, ll] + noise_sample(seeds[ll], k, i, m, sd[i, ll])
                         en[i, ll] = yn[i, ll] - ym[i]
-            if lanes_law == 1:
-                _robust_lanes(cpT, csT, dt, ce, uc, L)
-            elif lanes_law == 2:  # a branch of its own: sharing robust's call cost robust 35 % (measured)
-                _robust_lanes(cpT, csT, dt, ce, uc, L)
-                _optimal_lanes(cpT, ce, uc, L)
-            elif lanes_law == 3:
-                _adaptive_lanes(cpT, csT, dt, ce, sig_tab[k], uc, lf, lde, lle, lacc, L)
-            elif lanes_law == 4:
-                _mackunis_lanes(cpT, csT, dt, ce, sig_tab[k], uc, lf, lde, lle, lacc, L)
-            elif lanes_law == 5:
-                _neural_lanes(cpT, csT, dt, ce, sig_tab[k], uc, lf, lde, lle, lacc, L)
-            elif lanes_law == 6:
-                _pid_lanes(cpT, csT, dt, ce, cy, ym, uc, L)
-            elif lanes_law == 7:
-                _lqr_lanes(cpT, csT, dt, ce, sig_tab[k], x, uc, lacc, L)
-            else:
-                ref = sig_tab[k]
-                for ll in range(L):
-                    for i in range(m):
-                        e1[i] = ce[i, ll]
-                        y1[i] = cy[i, ll]
-                    if reads_ref:
-                        for i in range(n):
-                            x1[i] = x[i, ll]
-                        controller_step(kind, cp[ll], cs[ll], t, dt, e1, y1, ym, ref, x1, u1)
-                    else:
-                        controller_step(kind, cp[ll], cs[ll], t, dt, e1, y1, ym, nothing, nothing, u1)
-                    for i in range(m):
-                        uc[i, ll] = u1[i]
+            lane_step(law.tag, law.kind, cpT, csT, t, dt, ce, cy, ym, sig_tab[k], x, uc, scr, L)
             inv = 1.0 / (k + 1.0)
             for ll in range(L):
                 bad[ll] = 0.0

@@ -20,7 +20,18 @@ from risefly.controllers.dispatch import kind_tag
 from risefly.engine.plant_arrays import plant_arrays
 from risefly.errors import InputError
 from risefly.metrics import SS_WINDOW_S
-from risefly.montecarlo.batched import LANES, raw_width, reference_signals, reference_trajectory, run_batch
+from risefly.controllers.registry import controller_of_kind, own
+from risefly.montecarlo.batched import (
+    LANES,
+    BatchLaw,
+    BatchOptions,
+    BatchPlant,
+    raw_width,
+    reference_signals,
+    reference_trajectory,
+    run_batch,
+)
+from risefly.montecarlo.lanegen import lanes_for
 from risefly.montecarlo.uncertainty import (
     UncertaintyModel,
     check_requirements,
@@ -29,17 +40,15 @@ from risefly.montecarlo.uncertainty import (
 )
 from risefly.scenario import Scenario, build_controller, load_scenario
 
-#: Controller kind -> the law the batched kernel runs across lanes (0: the kernel lane by lane).
-_LANES_LAW = {1: 1, 2: 2, 3: 3, 4: 5, 5: 6, 6: 7, 7: 4}
-#: The kind tag every law with lanes compiles ``run_batch`` for: the tag only picks the kernel of the
-#: lane-by-lane branch, which those laws never take, so they all share one machine-code version
-#: (compiled once instead of once per controller) and only a law without lanes gets its own.
+#: The kind tag every one of risefly's own laws compiles ``run_batch`` for: their generated lanes
+#: share one switch on the kind (:func:`risefly.montecarlo.batched.lane_step`), so one machine-code
+#: version serves them all (compiled once instead of once per law); a user's law gets its own.
 _SHARED_KIND = 1
 
 
-def batch_kind_tag(kind: int) -> tuple[int, ...]:
+def batch_kind_tag(kind: int) -> tuple[int | float, ...]:
     """The compile-time tag :func:`risefly.montecarlo.batched.run_batch` gets for controller ``kind``."""
-    return kind_tag(_SHARED_KIND if _LANES_LAW.get(kind, 0) else kind)
+    return kind_tag(_SHARED_KIND if own(controller_of_kind(kind)) else kind)
 
 
 #: Smallest chunk the runner accepts (scheduler overhead stays below 0.1 % of the work).
@@ -297,55 +306,21 @@ class Sweep:
         else:
             limits = (True, opt.limits.saturation, opt.limits.rate)
         raw = np.empty((R, raw_width(m)))
-        shared = (
-            self.Ar,
-            self.Ac,
-            self.Br,
-            self.Bc,
-            sc.plant.C,
-            (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient),
-            cp.gust_vector,
-        )
-        x0 = np.ascontiguousarray(pert["x0"])
-        gpar = np.ascontiguousarray(pert["gust"])
-        nstd = np.ascontiguousarray(pert["noise_std"])
-        nseed = pert["noise_seed"]
+        ctrl = sc.controller
+        _same_structure(type(ctrl), ctrl.dims(), cparams)
+        module, _ = lanes_for(type(ctrl))
+        law = BatchLaw(batch_kind_tag(ctrl.kind), ctrl.kind, cparams, cstate, module.scratch_rows(ctrl.kind))
+        plant = BatchPlant(Avals, self.Ar, self.Ac, Bvals, self.Br, self.Bc, sc.plant.C,
+                           (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient), cp.gust_vector,
+                           np.ascontiguousarray(pert["gust"]), dvec, dwin, np.ascontiguousarray(pert["noise_std"]),
+                           pert["noise_seed"], np.ascontiguousarray(pert["x0"]))  # fmt: skip
+        options = BatchOptions(self.ym, self.sig, limits, opt.integrator == "rk4", opt.dt, int(opt.substeps),
+                               opt.n_steps, opt.divergence_bound, self.k_tail)  # fmt: skip
+        per_run = ("Avals", "Bvals", "gpar", "dvec", "nstd", "nseed", "x0")
 
         def block(lo: int, hi: int) -> None:
-            Ar, Ac, Br, Bc, C, nl, gvec = shared
-            run_batch(
-                Avals[lo:hi],
-                Ar,
-                Ac,
-                Bvals[lo:hi],
-                Br,
-                Bc,
-                C,
-                nl,
-                gvec,
-                gpar[lo:hi],
-                dvec[lo:hi],
-                dwin,
-                nstd[lo:hi],
-                nseed[lo:hi],
-                self.ym,
-                self.sig,
-                self.reads_ref,
-                batch_kind_tag(sc.controller.kind),
-                _LANES_LAW.get(sc.controller.kind, 0),
-                cparams[lo:hi],
-                cstate[lo:hi],
-                limits,
-                opt.integrator == "rk4",
-                x0[lo:hi],
-                opt.dt,
-                int(opt.substeps),
-                opt.n_steps,
-                opt.divergence_bound,
-                self.k_tail,
-                LANES,
-                raw[lo:hi],
-            )
+            rows = plant._replace(**{f: getattr(plant, f)[lo:hi] for f in per_run})
+            run_batch(rows, law._replace(params=cparams[lo:hi], state0=cstate[lo:hi]), options, raw[lo:hi])
 
         threads = max(1, min(threads, math.ceil(R / LANES)))
         if threads == 1:
@@ -484,3 +459,23 @@ class Sweep:
         if isinstance(spec.get(name), dict):
             flat.update(spec[name])
         return flat
+
+
+def _same_structure(cls: Any, dims: dict[str, int], cparams: np.ndarray) -> None:
+    """Refuse a batch whose runs differ in a field the law's layout declares structure (read from lane 0)."""
+    slices = cls.param_layout.slices({**dims, **_stored_dims(cls, dims, cparams[0])})
+    for name in sorted(cls.param_layout.structural()):
+        part = cparams[:, slices[name]]
+        if part.shape[0] > 1 and not np.all(part == part[0]):
+            raise InputError(f"controller {cls.name}: the runs of a batch differ in {name!r}, which its layout "
+                             "declares the same in every run (structure); keep it out of the drawn gains")  # fmt: skip
+
+
+def _stored_dims(cls: Any, dims: dict[str, int], row: np.ndarray) -> dict[str, int]:
+    """The dimensions a parameter vector stores (its dimension fields), read from one run's row."""
+    out: dict[str, int] = {}
+    fields = cls.param_layout.unpack(row, dims)._asdict()
+    for f in cls.param_layout.fields:
+        if f.dim:
+            out[f.name] = int(fields[f.name])
+    return out
