@@ -137,28 +137,21 @@ def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_
                 dx[i, ll] += dv[i, ll]
 
 
-def lane_step(tag, kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L):  # noqa: D103 (see the overload)
+def lane_step(tag, params, state, t, dt, e, y, ym, ref, x, u, scr):  # noqa: D103 (see the overload)
     raise NotImplementedError("lane_step runs inside compiled code")
 
 
 @overload(lane_step, inline="always", fastmath=FAST)
-def _lane_step(tag, kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L):
+def _lane_step(tag, params, state, t, dt, e, y, ym, ref, x, u, scr):
     """The generated lanes (:mod:`risefly.montecarlo.lanegen`) of the law ``tag`` names, picked at typing time.
 
-    risefly's own laws share one tag and one switch on ``kind`` (so ``run_batch`` compiles once for
-    all of them); a user's law has a tag, and machine code, of its own.
+    Each law has machine code of its own: one ``run_batch`` shared by every law through a switch
+    ran the robust law at a quarter of its own speed (measured; see the performance page).
     """
-    module, entry = lanes_for(controller_of_kind(tag_kind(tag)))
-    fn = getattr(module.module, entry)
-    if entry == "switch":
+    fn = lanes_for(controller_of_kind(tag_kind(tag))).function
 
-        def impl(tag, kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L):
-            fn(kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L)
-
-    else:
-
-        def impl(tag, kind, params, state, t, dt, e, y, ym, ref, x, u, scr, L):
-            fn(params, state, t, dt, e, y, ym, ref, x, u, scr, L)
+    def impl(tag, params, state, t, dt, e, y, ym, ref, x, u, scr):
+        fn(params, state, t, dt, e, y, ym, ref, x, u, scr)
 
     return impl
 
@@ -189,11 +182,10 @@ class BatchPlant(NamedTuple):
 
 
 class BatchLaw(NamedTuple):
-    """The controller of a batch: its tag and kind (:func:`lane_step`), per-run parameters and initial
-    states (rows), and the rows of scratch its lanes use (:meth:`risefly.montecarlo.lanegen.LaneModule.scratch_rows`)."""
+    """The controller of a batch: its tag (:func:`lane_step`), per-run parameters and initial states
+    (rows), and the rows of scratch its lanes use (:attr:`risefly.montecarlo.lanegen.LaneModule.scratch_rows`)."""
 
     tag: tuple
-    kind: int
     params: np.ndarray
     state0: np.ndarray
     scratch_rows: int
@@ -344,7 +336,7 @@ def run_batch(plant, law, options, out):
                     for ll in range(L):
                         yn[i, ll] = y[i, ll] + noise_sample(seeds[ll], k, i, m, sd[i, ll])
                         en[i, ll] = yn[i, ll] - ym[i]
-            lane_step(law.tag, law.kind, cpT, csT, t, dt, ce, cy, ym, sig_tab[k], x, uc, scr, L)
+            lane_step(law.tag, cpT, csT, t, dt, ce, cy, ym, sig_tab[k], x, uc, scr)
             inv = 1.0 / (k + 1.0)
             for ll in range(L):
                 bad[ll] = 0.0

@@ -20,7 +20,6 @@ from risefly.controllers.dispatch import kind_tag
 from risefly.engine.plant_arrays import plant_arrays
 from risefly.errors import InputError
 from risefly.metrics import SS_WINDOW_S
-from risefly.controllers.registry import controller_of_kind, own
 from risefly.montecarlo.batched import (
     LANES,
     BatchLaw,
@@ -39,17 +38,6 @@ from risefly.montecarlo.uncertainty import (
     perturbed_matrices,
 )
 from risefly.scenario import Scenario, build_controller, load_scenario
-
-#: The kind tag every one of risefly's own laws compiles ``run_batch`` for: their generated lanes
-#: share one switch on the kind (:func:`risefly.montecarlo.batched.lane_step`), so one machine-code
-#: version serves them all (compiled once instead of once per law); a user's law gets its own.
-_SHARED_KIND = 1
-
-
-def batch_kind_tag(kind: int) -> tuple[int | float, ...]:
-    """The compile-time tag :func:`risefly.montecarlo.batched.run_batch` gets for controller ``kind``."""
-    return kind_tag(_SHARED_KIND if own(controller_of_kind(kind)) else kind)
-
 
 #: Smallest chunk the runner accepts (scheduler overhead stays below 0.1 % of the work).
 MIN_CHUNK = 1000
@@ -308,8 +296,7 @@ class Sweep:
         raw = np.empty((R, raw_width(m)))
         ctrl = sc.controller
         _same_structure(type(ctrl), ctrl.dims(), cparams)
-        module, _ = lanes_for(type(ctrl))
-        law = BatchLaw(batch_kind_tag(ctrl.kind), ctrl.kind, cparams, cstate, module.scratch_rows(ctrl.kind))
+        law = BatchLaw(kind_tag(ctrl.kind), cparams, cstate, lanes_for(type(ctrl)).scratch_rows)
         plant = BatchPlant(Avals, self.Ar, self.Ac, Bvals, self.Br, self.Bc, sc.plant.C,
                            (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient), cp.gust_vector,
                            np.ascontiguousarray(pert["gust"]), dvec, dwin, np.ascontiguousarray(pert["noise_std"]),
