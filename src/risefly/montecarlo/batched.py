@@ -38,11 +38,9 @@ from risefly.controllers.dispatch import tag_kind
 from risefly.controllers.registry import controller_of_kind
 from risefly.engine.kernel import RECORD_ROW, _nl, _row, _row_at, _row_of, run_loop
 from risefly.jit import FAST, exact_helper, lane, loop
-from risefly.montecarlo.lanegen import lanes_for
+from risefly.montecarlo.lanegen import LANES, lanes_for
 from risefly.noise import noise_sample
 
-#: Runs per structure-of-arrays group (measured on the Osprey: 64 lanes 0.36 ms/run, 32 0.47, 8 0.61, 4 0.66).
-LANES = 64
 
 # raw sums per run: mean e, M2e, Stail, mean u, M2u, maxu (m each), samples, status, index
 RAW_FIXED = 3

@@ -55,6 +55,10 @@ from risefly.controllers.kernel_source import (
 )
 from risefly.errors import InputError
 
+#: Runs per structure-of-arrays group (measured on the Osprey, robust: 64 lanes 0.36 ms/run, 32 0.47, 8 0.61,
+#: 4 0.66): the generated lane loops' constant trip count.
+LANES = 64
+
 # value kinds
 U, UA, IDX, VA, VS = "uniform", "uniform array", "offsets", "per-run array", "per-run scalar"
 #: The top-level kernel's argument kinds (params, state, t, dt, e, y, y_m, ref, x, u).
@@ -693,14 +697,7 @@ _BY_CLASS: dict[Any, LaneModule] = {}
 def lane_source(controller: Any) -> str:
     """The generated lanes of a controller class (or instance) as Python source, to read."""
     cls = controller if isinstance(controller, type) else type(controller)
-    return _law_module(cls, lane_width())[0]
-
-
-def lane_width() -> int:
-    """Runs per structure-of-arrays group (:data:`risefly.montecarlo.batched.LANES`)."""
-    from risefly.montecarlo.batched import LANES
-
-    return LANES
+    return _law_module(cls, LANES)[0]
 
 
 def lanes_for(cls: Any) -> LaneModule:
@@ -714,7 +711,7 @@ def lanes_for(cls: Any) -> LaneModule:
     known = _BY_CLASS.get(cls)
     if known is not None:  # every chunk of a sweep asks: the syntax tree is walked once per process
         return known
-    source, entry, rows = _law_module(cls, lane_width())
+    source, entry, rows = _law_module(cls, LANES)
     digest = hashlib.sha256(source.encode()).hexdigest()[:20]
     known = _LOADED.get(digest)
     if known is not None:
