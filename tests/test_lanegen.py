@@ -68,8 +68,8 @@ def test_the_loaded_lanes_file_is_the_generated_source(name):
 
 
 def test_the_file_name_is_its_content_hash_so_an_edit_gives_another_file(tmp_path, user_law):
-    edited = _module(tmp_path, "lanes_edited_law", EXAMPLE.read_text().replace("params[P.ki] * err", "params[P.ki] * err * 1.0")
-                     .replace('name = "deadzone_pi"', 'name = "deadzone_pi_edited"'))  # fmt: skip
+    text = EXAMPLE.read_text().replace("params[P.ki] * err", "params[P.ki] * err * 1.0")
+    edited = _module(tmp_path, "lanes_edited_law", text.replace('name = "deadzone_pi"', 'name = "deadzone_pi_edited"'))
     a, b = lanegen.lanes_for(user_law), lanegen.lanes_for(edited.DeadzonePI)
     assert a.path != b.path and "err * 1.0" in b.source and "err * 1.0" not in a.source
     # a file whose content is not what its name says (an interrupted write, an edit) is written again

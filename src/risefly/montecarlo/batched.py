@@ -28,10 +28,9 @@ to and including the failing one, as the single-run record does).
 
 from __future__ import annotations
 
-import numpy as np
-
 from typing import NamedTuple
 
+import numpy as np
 from numba.extending import overload
 
 from risefly.controllers.dispatch import tag_kind
@@ -40,7 +39,6 @@ from risefly.engine.kernel import RECORD_ROW, _nl, _row, _row_at, _row_of, run_l
 from risefly.jit import FAST, exact_helper, lane, loop
 from risefly.montecarlo.lanegen import LANES, lanes_for
 from risefly.noise import noise_sample
-
 
 # raw sums per run: mean e, M2e, Stail, mean u, M2u, maxu (m each), samples, status, index
 RAW_FIXED = 3
@@ -155,12 +153,15 @@ def _lane_step(tag, params, state, t, dt, e, y, ym, ref, x, u, scr):
 
 
 class BatchPlant(NamedTuple):
-    """The plants of a batch: per run ``Avals[r]`` the entries of A at (Ar, Ac), ``Bvals[r]`` of B at (Br, Bc),
+    """The plants of a batch, per run and shared.
+
+    Per run r: ``Avals[r]`` the entries of A at (Ar, Ac), ``Bvals[r]`` of B at (Br, Bc),
     ``gpar[r]`` the gust parameters ([enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]),
     ``dvec[r]`` an additive x' term switched on for ``dwin[0] <= t < dwin[1]`` when ``dwin[2]``,
     ``nstd[r]``/``nseed[r]`` the sensor noise's standard deviations and seed (:mod:`risefly.noise`: the
     controller reads y + v, the sums use the true y), ``x0[r]``; shared: C, the nonlinear terms ``nl``
-    and the gust direction ``gvec``."""
+    and the gust direction ``gvec``.
+    """
 
     Avals: np.ndarray
     Ar: np.ndarray
@@ -180,8 +181,11 @@ class BatchPlant(NamedTuple):
 
 
 class BatchLaw(NamedTuple):
-    """The controller of a batch: its tag (:func:`lane_step`), per-run parameters and initial states
-    (rows), and the rows of scratch its lanes use (:attr:`risefly.montecarlo.lanegen.LaneModule.scratch_rows`)."""
+    """The controller of a batch.
+
+    Its tag (:func:`lane_step`), per-run parameters and initial states (rows), and the rows of
+    scratch its lanes use (:attr:`risefly.montecarlo.lanegen.LaneModule.scratch_rows`).
+    """
 
     tag: tuple
     params: np.ndarray
@@ -190,9 +194,12 @@ class BatchLaw(NamedTuple):
 
 
 class BatchOptions(NamedTuple):
-    """Shared settings: the reference outputs ``ym_tab[k]`` and signals ``sig_tab[k]`` (empty rows when the
-    law reads none), the actuator ``limits`` (on, saturation, rate), the integrator, ``dt``, substeps,
-    samples, the divergence bound and ``k_tail``, the first sample of the steady-state window."""
+    """The settings every run of a batch shares.
+
+    The reference outputs ``ym_tab[k]`` and signals ``sig_tab[k]`` (empty rows when the law reads
+    none), the actuator ``limits`` (on, saturation, rate), the integrator, ``dt``, substeps,
+    samples, the divergence bound and ``k_tail``, the first sample of the steady-state window.
+    """
 
     ym_tab: np.ndarray
     sig_tab: np.ndarray

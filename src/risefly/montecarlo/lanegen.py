@@ -335,7 +335,7 @@ class _LaneWriter:
             for it in items:
                 if isinstance(it, _Block):
                     for s in it.stmts:
-                        for name, store in _references(s):
+                        for name, _ in _references(s):
                             if self.vars.get(name, _Var(U)).kind != VS:
                                 continue
                             where.setdefault(name, set()).add(id(it))
@@ -592,8 +592,11 @@ def _defines(stmts: list[ast.stmt], name: str) -> bool:
 
 
 def _defined_before_use(stmts: list[ast.stmt], name: str) -> bool:
-    """Whether a lane loop over ``stmts`` may keep ``name`` as a plain local: no read sees a value from
-    another lane (every read follows an assignment on its own path, in the same lane iteration)."""
+    """Whether a lane loop over ``stmts`` may keep ``name`` as a plain local.
+
+    True when no read sees a value from another lane: every read follows an assignment on its own
+    path, in the same lane iteration.
+    """
     refs = [s for s in stmts if name in _names(s)]
     if not refs or _defines(stmts, name):
         return True
