@@ -41,3 +41,9 @@ lane = njit(cache=True, nogil=True, error_model="numpy", inline="always", fastma
 #: Box-Muller, the emulator's plant step): an inlined helper and an entry point.
 exact_helper = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 exact_loop = njit(cache=True, nogil=True, error_model="numpy")
+
+#: Of helpers built at import from declarations (a layout's offsets,
+#: :meth:`risefly.controllers.layout.Layout.index_function`): they have no source file, so they are
+#: not cached on their own, and are inlined at numba's IR level into the cached functions that call them.
+generated_helper = njit(nogil=True, inline="always")
+

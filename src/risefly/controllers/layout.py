@@ -214,7 +214,7 @@ class Layout:
         """
         if self._index is not None:
             return self._index
-        from numba import njit
+        from risefly.jit import generated_helper
 
         lines = [f"def {self.name}_at(vec{''.join(', ' + d for d in self.dims)}):", "    o = 0"]
         for f in self.fields:
@@ -227,5 +227,5 @@ class Layout:
         exec(compile("\n".join(lines), f"<layout {self.name} index>", "exec"), namespace)  # from the fields
         at = namespace[f"{self.name}_at"]
         at.risefly_layout = self  # what kernel_source.index_layout reads back
-        self._index = njit(nogil=True, inline="always")(at)
+        self._index = generated_helper(at)
         return self._index

@@ -6,12 +6,10 @@ its trajectory y_m(t_k) and signals [x_m, x_m', x_m''] are computed once per bat
 single-run engine itself (bit for bit the values every single run sees). Runs are laid out as a
 structure of arrays, ``lanes`` runs per group on the innermost index, so the plant arithmetic of a
 group is one SIMD loop per matrix entry; only the non-zero entries of A and B (the union over the
-batch: block-diagonal or sparse plants cost what they hold) are multiplied. The robust (3.16),
-robust optimal (4.19)-(4.20), robust adaptive (5.5)-(5.8), neural-network (6.5) and MacKunis
-(3.35) laws and the PID and LQR baselines run across lanes too (lanes innermost, the single-run
-kernel's sums in the same order); every other controller's kernel (the self-tuning law) runs per
-lane on that lane's row of the parameter and state arrays (the same kernel the single-run engine
-inlines).
+batch: block-diagonal or sparse plants cost what they hold) are multiplied. Every control law runs
+across lanes by the lanes generated from its kernel (:mod:`risefly.montecarlo.lanegen`: the
+kernel's expressions in the kernel's order, the lane loop innermost), each law with machine code of
+its own.
 
 Nothing is recorded per step: the kernel accumulates, per run, the means and squared deviations
 of e and u by Welford's update (as the single-run engine streams them), the sum of |e| over the
