@@ -50,12 +50,16 @@ class Field:
         What the field holds (with its equation number).
     dim : bool
         A scalar holding the dimension ``name`` that later sizes may use.
+    integral : bool
+        A running sum of the state (a forward-Euler integral, an accumulated update): the C
+        export's float build keeps it as a compensated (Kahan) sum (:mod:`risefly.export.translate`).
     """
 
     name: str
     size: str = "1"
     doc: str = ""
     dim: bool = False
+    integral: bool = False
 
     def names(self) -> list[str]:
         """Dimension names the size expression uses."""

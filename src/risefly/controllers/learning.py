@@ -87,8 +87,8 @@ def learning_param_fields(q: str) -> tuple[Field, ...]:
 def learning_state_fields(q: str) -> tuple[Field, ...]:
     """State fields of the learning feedforward for a feature vector of ``q`` entries."""
     return (
-        Field("G", f"nb*({q})", "integrated gradient G_k (psi_hat = Proj(Gamma G))"),
-        Field("Xi", "m", "int_0^t Y psi_hat"),
+        Field("G", f"nb*({q})", "integrated gradient G_k (psi_hat = Proj(Gamma G))", integral=True),
+        Field("Xi", "m", "int_0^t Y psi_hat", integral=True),
         Field("f_prev", q, "features of the previous sample"),
         Field("e_prev", "m", "e of the previous sample"),
     )

@@ -55,9 +55,9 @@ STATE = Layout(
     [
         Field("started", doc="0 before the first sample"),
         Field("e0", "m", "e_M(0)"),
-        Field("Iu", "m", "int alpha u"),
-        Field("Iy", "m", "int alpha (k_s + I) e_M"),
-        Field("Is", "m", "int beta Sgn(e_M)"),
+        Field("Iu", "m", "int alpha u", integral=True),
+        Field("Iy", "m", "int alpha (k_s + I) e_M", integral=True),
+        Field("Is", "m", "int beta Sgn(e_M)", integral=True),
         Field("eM", "m", "e_M = y_m - y"),
         Field("ff", "m", "int Y_A theta_hat_A, scratch"),
         *learning_state_fields(Q),

@@ -43,8 +43,8 @@ STATE = Layout(
     [
         Field("started", doc="0 before the first sample"),
         Field("e0", "m", "e(0) of (3.16)"),
-        Field("int_e", "m", "int_0^t e (forward-Euler sum of the previous samples)"),
-        Field("Pi", "m", "Pi of (3.17)"),
+        Field("int_e", "m", "int_0^t e (forward-Euler sum of the previous samples)", integral=True),
+        Field("Pi", "m", "Pi of (3.17)", integral=True),
     ],
     mutable=True,
 )

@@ -19,7 +19,7 @@ import numpy as np
 
 from risefly.errors import InputError
 from risefly.export.generator import PRECISIONS, ExportedController, generate
-from risefly.export.layout import LAYOUTS
+from risefly.export.layout import LAYOUTS, NOT_EXPORTED, exportable
 from risefly.export.refmodel import refmodel_sources
 from risefly.scenario import Scenario, load_scenario
 
@@ -52,6 +52,28 @@ def _controllers(source: str | Scenario, names: list[str] | None) -> list[Scenar
     return [load_scenario(source, {"controller": {"name": n}}) for n in names]
 
 
+def _check_name(name: str) -> None:
+    """Refuse early a controller name that is not exportable (a shipped law without C, an unknown name).
+
+    A law of one's own (``package.module:Class``) passes here: its kernel is translated, and
+    refused in one line if it leaves the kernel subset.
+    """
+    from risefly.controllers.registry import resolve
+
+    known = ", ".join(LAYOUTS)
+    if name in LAYOUTS:
+        return
+    if name in NOT_EXPORTED:
+        raise InputError(f"controller {name!r} cannot be exported to C: {NOT_EXPORTED[name]}; exportable: {known}, all")
+    try:
+        cls = resolve(name)
+    except KeyError:
+        cls = None
+    if cls is None or cls.__module__ == "risefly" or cls.__module__.startswith("risefly."):
+        raise InputError(f"controller {name!r} cannot be exported to C; exportable: {known}, all, or a law of "
+                         "your own as package.module:Class")  # fmt: skip
+
+
 def _check_exportable(sc: Scenario) -> None:
     if sc.plant.extra_f is not None:
         raise InputError(
@@ -59,8 +81,9 @@ def _check_exportable(sc: Scenario) -> None:
             "verified against the compiled engine's run of the scenario, which cannot run it; "
             "express f with NonlinearTerm pieces"
         )
-    if sc.controller.name not in LAYOUTS:
-        raise InputError(f"controller {sc.controller.name!r} cannot be exported to C; exportable: {', '.join(LAYOUTS)}")
+    why = exportable(sc.controller)
+    if why is not None:
+        raise InputError(why)
 
 
 def export_scenario(
@@ -97,8 +120,7 @@ def export_scenario(
     if controllers == ["all"]:
         controllers = list(LAYOUTS)
     for name in controllers or []:
-        if name not in LAYOUTS:
-            raise InputError(f"controller {name!r} cannot be exported to C; exportable: {', '.join(LAYOUTS)}, all")
+        _check_name(name)
     scenarios = _controllers(source, controllers)
     for sc in scenarios:
         _check_exportable(sc)

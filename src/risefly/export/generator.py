@@ -1,13 +1,18 @@
-"""Generate the C99 header and source of one controller from its :class:`~risefly.export.layout.CLayout`.
+"""Generate the C99 header and source of one controller.
 
-The templates (``templates/controller.{h,c}.j2``) hold the C; this module fills in names, sizes,
-the ``const`` parameter initializer, the validations of ``init`` and the operation counts stated
-in every function's comment. Jinja2 renders with autoescape off (the output is C, not HTML).
+The step's C comes from the controller's kernel (:mod:`risefly.export.translate`), the structs
+from its declared layouts (:mod:`risefly.export.layout`). The templates
+(``templates/controller.{h,c}.j2``) hold the hand-written frame around it (``init``, ``reset``,
+the step's wrapper, ``limit``); this module fills in names, sizes, the ``const`` parameter
+initializer, the validations of ``init`` and the operation counts stated in the header. Jinja2
+renders with autoescape off (the output is C, not HTML); every user string goes through
+:func:`comment_text` and every identifier through :func:`risefly.export.translate.c_identifier`.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +21,8 @@ import numpy as np
 
 from risefly.controllers.base import Controller
 from risefly.errors import InputError
-from risefly.export.layout import TANH_POWERS, TANH_TAYLOR, CField, CLayout, layout_of
+from risefly.export.layout import CField, CLayout, layout_of
+from risefly.export.translate import Cost, Translation, translate
 
 __all__ = ["PRECISIONS", "ExportedController", "generate"]
 
@@ -89,7 +95,7 @@ def _literal(value: float, precision: str) -> str:
 def _size_text(size: str | None, up: str) -> str | None:
     if size is None:
         return None
-    return " * ".join(f"{up}_{part.strip()}" for part in size.split("*"))
+    return re.sub(r"[A-Za-z_][A-Za-z0-9_]*", lambda mt: f"{up}_{mt.group(0)}", size)
 
 
 class _Member:
@@ -122,42 +128,33 @@ def _struct_bytes(fields: list[CField], real_size: int) -> int:
     return -(-off // align) * align
 
 
-def _costs(lay: CLayout, precision: str) -> dict[str, str]:
-    """Upper bounds of the operations per call, counted from the templates.
+def _cost_text(cost: Cost, lay: CLayout, up: str) -> str:
+    """The step's cost as the header states it: a bound, its formula, divisions and libm calls."""
+    env = {f"{up}_{k}": v for k, (v, _) in lay.sizes.items()}
+    short = {f"{up}_{k}": k for k in lay.sizes}
+    text = f"at most {cost.flops.value(env)} floating-point operations ({cost.flops.text(short)})"
+    if cost.divisions.terms:
+        text += f", {cost.divisions.value(env)} of them divisions"
+    for fn, n in sorted(cost.calls.items()):
+        text += f", {n.value(env)} {fn} call{'s' if n.value(env) != 1 else ''} ({n.text(short)})"
+    return text
+
+
+def _costs(lay: CLayout, tr: Translation, precision: str, up: str) -> dict[str, str]:
+    """Upper bounds of the operations per call: the step's counted from the kernel's AST.
 
     Floating-point adds, subtracts, multiplies, divides, negations, compares and int-to-real
-    conversions each count one; float builds add 4 per compensated (Kahan) integral update.
+    conversions each count one, times the trip counts of the loops around them (a branch counts
+    its costlier side); float builds add 4 per compensated (Kahan) update.
     """
-    s = {k: v for k, (v, _) in lay.sizes.items()}
-    m = s["M"]
-    kahan = 4 if precision == "float" else 0
-    core = 21 * m + 2 * m * kahan  # e = y - y_m, (3.16), Sgn, two Euler sums
-    learn = 0
-    if lay.learning:  # per block 5 + 10 per feature, 2 M for u -= D Xi; compensated G and Xi
-        learn = 2 * m + s["NB"] * (5 + 10 * s["Q"]) + (s["P"] + m) * kahan
-    extra = ""
-    if lay.kind == "robust":
-        total = core
-    elif lay.kind == "robust_optimal":
-        total = core + 2 * m * m + 2 * m
-    elif lay.kind == "robust_adaptive":
-        total = core + 2 * m * s["N"] + m + learn
-    elif lay.kind == "nn_robust":
-        total = core + learn + 70 * s["Q"]
-        extra = f", {s['Q']} floor and {s['Q']} divisions (own tanh)"
-    elif lay.kind == "mackunis2009":
-        total = 16 * m + 7 * m * m + 3 * m * kahan + learn
-    else:  # pid
-        total = 2 + 26 * m
-        extra = f", {m + 1} divisions"
-    tanh = f" (+ {m} tanh calls in mode 1)" if lay.family else ""
-    step = f"at most {total} floating-point operations{extra}{tanh}, no loop longer than {max(s.values())}"
+    m = lay.sizes["M"][0]
+    step = _cost_text(tr.cost, lay, up) + f", plus M = {m} subtractions for e = y - y_m"
     init = f"at most {sum(f.count for f in lay.params) + 1} comparisons, then reset"
     reset = "one store per state member"
     if lay.anti_windup:
         limit = f"at most {9 * m} floating-point operations"
     else:
-        limit = f"{3 * m} floating-point operations"
+        limit = f"{3 * m} floating-point operations (plain clipping: this law declares no int_e and Pi to restore)"
     return {"step": step, "init": init, "reset": reset, "limit": limit}
 
 
@@ -166,10 +163,13 @@ def generate(
 ) -> ExportedController:
     """Generate the C files of ``controller`` for sample time ``dt``.
 
+    The step's C is translated from the controller's kernel (:mod:`risefly.export.translate`);
+    the structs come from its declared layouts (:func:`risefly.export.layout.layout_of`).
+
     Parameters
     ----------
     controller : Controller
-        One of the exportable controllers (:data:`risefly.export.layout.LAYOUTS`).
+        A shipped exportable controller (:data:`risefly.export.layout.LAYOUTS`) or a law of one's own.
     dt : float
         Sample time [s], stored in the parameter struct.
     precision : {"double", "float"}
@@ -185,61 +185,78 @@ def generate(
         raise InputError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
     if not (dt > 0 and math.isfinite(dt)):
         raise InputError(f"dt must be a positive number of seconds, got {dt!r}")
-    lay = layout_of(controller)
-    params_fields = [*lay.params, CField("dt", np.array([float(dt)]), "sample time [s]")]
-    name = lay.kind
+    lay0 = layout_of(controller)
+    name = lay0.kind
     prefix, base, up = f"rf_{name}", f"risefly_{name}", f"RF_{name.upper()}"
+    macros = {d: f"{up}_{short}" for d, short in lay0.dims.items()}
+    dims = {d: lay0.sizes[short][0] for d, short in lay0.dims.items()}
+    tr = translate(
+        controller.kernel,
+        prefix,
+        precision,
+        controller.param_layout,
+        controller.state_layout,
+        dims,
+        macros,
+        lay0.reads_ref,
+    )
+    lay = layout_of(controller, tr.int_fields)
+    params_fields = [*lay.params, CField("dt", np.array([float(dt)]), "sample time [s]")]
     members = [_Member(f, up, precision) for f in params_fields]
     state = [_Member(f, up, precision) for f in lay.state]
-    # float builds carry Kahan compensation terms of the long integrals, after the mirrored fields
+    # float builds carry the compensation terms of the running sums, after the mirrored fields
     comp_fields: list[CField] = []
     if precision == "float":
-        sizes = {f.name: f for f in lay.state}
-        for fname in ("int_e", "Pi", "Iu", "Iy", "Is", "Xi", "G"):
-            if fname in sizes:
-                f = sizes[fname]
-                comp_fields.append(CField(f"c_{fname}", np.zeros(f.count), f"compensation of {fname}", f.size))
+        for f in lay.state:
+            if f.name in lay.integral:
+                comp_fields.append(CField(f"c_{f.name}", np.zeros(f.count), f"compensation of {f.name}", f.size))
     if lay.anti_windup:  # int e and Pi (and their compensation) from before the sample, for _limit
         for fname in ("int_e", "Pi") + (("c_int_e", "c_Pi") if precision == "float" else ()):
-            m_ = lay.sizes["M"][0]
-            comp_fields.append(CField(f"saved_{fname}", np.zeros(m_), f"{fname} before this sample", "M"))
+            if fname.startswith("c_") and fname[2:] not in lay.integral:
+                continue
+            comp_fields.append(CField(f"saved_{fname}", np.zeros(lay.sizes["M"][0]), f"{fname} before this sample", "M"))
     compensation = [_Member(f, up, precision) for f in comp_fields]
+    saved = [f.name[len("saved_") :] for f in comp_fields if f.name.startswith("saved_")]
     index = {f.name: i + 1 for i, f in enumerate(params_fields)}
     checks = []
     for fname, cond in lay.checks:
         f = next(x for x in params_fields if x.name == fname)
         if f.size is None:
-            checks.append((index[fname], None, cond or f"p->{fname} > L(0.0)"))
+            checks.append((index[fname], None, cond or f"p->{fname} > RF_L(0.0)"))
         else:
             checks.append((index[fname], _size_text(f.size, up), cond))
     real_size = 8 if precision == "double" else 4
+    call_args = {"dt": "p->dt", "e": "e", "y": "y", "ym": "y_m", "ref": "ref", "u": "u"}
+    args = ["p", "s"] + [call_args[a] for a in tr.entry_args if a not in ("params", "state")]
     ctx = {
         "P": base,
         "P_UP": up,
         "p": prefix,
         "kind": name,
-        "title": f"risefly {lay.title}",
+        "title": comment_text(f"risefly {lay.title}"),
         "equations": lay.equations,
-        "kernel": lay.kernel,
+        "kernel": comment_text(lay.kernel),
+        "translated": ", ".join(comment_text(q) for q in tr.functions_list),
         "scenario": comment_text(scenario),
         "precision": precision,
         "ctype": precision,
         "dt_text": f"{dt:g}",
         "reads_ref": lay.reads_ref,
-        "family": lay.family,
-        "learning": lay.learning,
         "anti_windup": lay.anti_windup,
-        "defines": [(k, v, c) for k, (v, c) in lay.sizes.items()],
+        "defines": [(k, v, comment_text(c)) for k, (v, c) in lay.sizes.items()],
         "params": members,
         "state": state,
         "compensation": compensation,
-        "kahan": precision == "float",
+        "saved": saved,
+        "kahan": precision == "float" and bool(lay.integral),
+        "helpers": tr.helpers,
+        "functions": tr.functions,
+        "entry_call": f"{tr.entry}({', '.join(args)})",
+        "uses_ref": "ref" in args,
         "checks": checks,
         "any_loop_check": any(c[1] is not None for c in checks),
         "dt_index": index["dt"],
-        "taylor": [repr(c) for c in TANH_TAYLOR],
-        "powers": [(repr(b), repr(f)) for b, f in TANH_POWERS],
-        "cost": _costs(lay, precision),
+        "cost": _costs(lay, tr, precision, up),
         "state_bytes": _struct_bytes(lay.state + comp_fields, real_size),
         "params_bytes": _struct_bytes(params_fields, real_size),
     }

@@ -1,16 +1,21 @@
-"""The mapping from a controller object to the fields of its C parameter and state structs.
+"""The C structs of a controller, derived from its declared layouts; and what is not derivable.
 
-One function per controller (:data:`LAYOUTS`) turns the controller's public attributes into named
-C fields; nothing else in the exporter knows a controller's numbers. The state fields follow the
-order of the controller's float64 state vector (:meth:`risefly.controllers.Controller.initial_state`)
-element for element, so a C state struct read back as an array *is* that vector. The names are those of the
-controllers' declared ``param_layout``/``state_layout`` (the counts ``npairs``, ``nb`` become
-``#define`` sizes); ``tests/test_export.py`` checks names, sizes and values against them.
+Every field of the controller's ``param_layout`` and ``state_layout`` becomes a struct member of
+the same name, in order (:func:`layout_of`): the state struct read back as an array *is* the
+kernel's state vector, element for element, and the parameter struct holds the parameter vector's
+fields except the dimension fields (``npairs``, ``nb``), which become ``#define`` sizes like the
+layouts' other dimensions (``M``, ``N``). A parameter field the kernel reads only as an integer
+(``int(rows[b])``, found by :mod:`risefly.export.translate`) is an ``int`` member.
+
+What the kernels do not say, and so stays here, per controller: the validations of ``init``
+(:data:`CHECKS`, the constructors' checks of the gains) and which shipped laws are exported at all
+(:data:`LAYOUTS`; :data:`NOT_EXPORTED` says why the others are not). A law defined outside risefly
+exports whenever its kernel translates; its ``init`` checks only ``dt``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,10 +29,10 @@ from risefly.controllers import (
     RobustOptimalController,
 )
 from risefly.controllers.base import Controller
-from risefly.controllers.learning import _EXPM1_TAYLOR, _POWERS_OF_TWO
 from risefly.errors import InputError
+from risefly.export.translate import c_identifier
 
-__all__ = ["LAYOUTS", "CField", "CLayout", "layout_of"]
+__all__ = ["CHECKS", "LAYOUTS", "NOT_EXPORTED", "CField", "CLayout", "exportable", "layout_of"]
 
 
 @dataclass(frozen=True)
@@ -41,9 +46,10 @@ class CField:
     values : ndarray
         Its values (parameters only; zeros for state fields).
     comment : str
-        What it is, with the thesis equation.
+        What it is, with the thesis equation (the layout field's ``doc``).
     size : str or None
-        Length as an expression of the size macros ("M", "M * M", ...); None for a scalar.
+        Length as a C expression of the size macros' short names ("M", "NB * (M + NPAIRS)");
+        None for a scalar.
     integer : bool
         An ``int`` member (indices) instead of a real.
     """
@@ -64,9 +70,10 @@ class CField:
 class CLayout:
     """Everything the templates need to know about one controller.
 
-    ``sizes`` are the ``#define`` sizes (M always; N, Q, NB, P for controllers that read the
-    reference signals), ``params``/``state`` the struct members in order, ``checks`` the
-    validations of ``init`` as (field name, C condition on element ``i`` or None for scalars).
+    ``sizes`` are the ``#define`` sizes (short name -> (value, comment)): M always, N where the
+    law reads the reference signals, and every other dimension of the layouts; ``params``/``state``
+    the struct members in order, ``checks`` the validations of ``init`` as (field name, C condition
+    on element ``i``, or None for a scalar's default ``> 0``).
     """
 
     kind: str
@@ -76,262 +83,141 @@ class CLayout:
     sizes: dict[str, tuple[int, str]]
     params: list[CField]
     state: list[CField]
-    checks: list[tuple[str, str]] = field(default_factory=list)
+    checks: list[tuple[str, str | None]] = field(default_factory=list)
     reads_ref: bool = False
-    family: bool = False
-    learning: bool = False
     anti_windup: bool = False
+    integral: tuple[str, ...] = ()  #: state fields kept as compensated sums in float builds
+    dims: dict[str, str] = field(default_factory=dict)  #: dimension name -> short macro name
 
 
-def _scalar(name: str, value: float, comment: str) -> CField:
-    return CField(name, np.array([float(value)]), comment)
+_SIGN = "p->{f}[i] == RF_L(1.0) || p->{f}[i] == RF_L(-1.0)"
+_POS = "p->{f}[i] > RF_L(0.0)"
 
 
-def _vec(name: str, values: object, comment: str, size: str, integer: bool = False) -> CField:
-    arr = np.asarray(values, dtype=np.int64 if integer else float).ravel()
-    return CField(name, arr, comment, size, integer)
+def _checks(*spec: tuple[str, str | None]) -> list[tuple[str, str | None]]:
+    return [(f, None if c is None else c.format(f=f)) for f, c in spec]
 
 
-def _state(name: str, count: int, comment: str, size: str | None) -> CField:
-    return CField(name, np.zeros(count), comment, size)
+_FAMILY = [("D", _SIGN), ("K", _POS), ("Lambda", _POS), ("beta", _POS)]
+_LEARNING = [("Gamma", _POS), ("bound", _POS)]
 
-
-def _family_params(c: RobustController) -> list[CField]:
-    m = "M"
-    return [
-        _scalar("mode", 0.0 if c.sign_function == "sgn" else 1.0, "0: Sgn(e) of (3.17); 1: tanh(k e) of Sec. 3.5"),
-        _scalar("tanh_gain", c.tanh_gain, "k of tanh(k e)"),
-        _vec("D", c.D, "diagonal of the sign matrix D of (3.6)", m),
-        _vec("K", c.K, "diagonal of K (3.18)", m),
-        _vec("Lambda", c.Lambda, "diagonal of Lambda (3.16)", m),
-        _vec("beta", c.beta, "diagonal of beta (3.17)", m),
-    ]
-
-
-def _family_state(m: int) -> list[CField]:
-    return [
-        _state("started", 1, "0 before the first sample of a run", None),
-        _state("e0", m, "e(0) of (3.16)", "M"),
-        _state("int_e", m, "int_0^t e (forward Euler)", "M"),
-        _state("Pi", m, "Pi of (3.17)", "M"),
-    ]
-
-
-def _learning_state(m: int, p: int, q: int, scratch: str) -> list[CField]:
-    return [
-        _state("G", p, "integrated update G_k; psi_hat = Proj(Gamma G_k)", "P"),
-        _state("Xi", m, "int_0^t Y psi_hat (the feedforward)", "M"),
-        _state("f_prev", q, "features of the previous sample", "Q"),
-        _state("e_prev", m, "error of the previous sample", "M"),
-        _state("sigma", q, scratch, "Q"),
-    ]
-
-
-_FAMILY_CHECKS = [
-    ("D", "p->D[i] == L(1.0) || p->D[i] == L(-1.0)"),
-    ("K", "p->K[i] > L(0.0)"),
-    ("Lambda", "p->Lambda[i] > L(0.0)"),
-    ("beta", "p->beta[i] > L(0.0)"),
-]
-_LEARNING_CHECKS = [("Gamma", "p->Gamma[i] > L(0.0)"), ("bound", "p->bound[i] > L(0.0)")]
-
-
-def _robust(c: RobustController) -> CLayout:
-    return CLayout(
-        "robust",
-        "robust RISE-type output-feedback controller",
-        "(3.16)-(3.18)",
-        "risefly.controllers.robust.robust_step",
-        {"M": (c.m, "outputs = inputs")},
-        _family_params(c),
-        _family_state(c.m),
-        list(_FAMILY_CHECKS),
-        family=True,
-        anti_windup=True,
-    )
-
-
-def _optimal(c: RobustOptimalController) -> CLayout:
-    lay = _robust(c)
-    lay.kind, lay.title, lay.equations = "robust_optimal", "robust optimal controller", "(4.19)-(4.20), (4.17)"
-    lay.kernel = "risefly.controllers.optimal.optimal_step"
-    lay.params.append(_vec("Rinv", c.Q, "R^-1 = Q of (4.17), row-major", "M * M"))
-    return lay
-
-
-def _adaptive(c: RobustAdaptiveController) -> CLayout:
-    m, n = c.m, c.C.shape[1]
-    rows = [path[0] for path in c.paths]
-    params = [
-        *_family_params(c),
-        _vec("C", c.C, "the known output matrix C, row-major", "M * N"),
-        _vec(
-            "pair_k", [k for _, k in c.pairs], "state index k of each structural (C A) pair of (5.19)", "NPAIRS", True
-        ),
-        _vec("rows", rows, "row of Y holding each regressor block (5.16)", "NB", True),
-        _vec("Gamma", c.Gamma, "diagonal of the adaptation gain Gamma (5.8)", "P"),
-        _vec("bound", c.bound, "projection box |psi_hat_i| <= bound_i", "P"),
-    ]
-    return CLayout(
-        "robust_adaptive",
-        "robust adaptive controller",
-        "(5.5)-(5.8), regressor (5.13)-(5.23)",
-        "risefly.controllers.adaptive.adaptive_step",
-        {
-            "M": (m, "outputs = inputs"),
-            "N": (n, "reference-model states"),
-            "NPAIRS": (len(c.pairs), "structural (C A) pairs"),
-            "Q": (c.q, "features per regressor block: Sigma of (5.19)"),
-            "NB": (len(c.paths), "regressor blocks (index paths of (5.16))"),
-            "P": (c.p, "estimated parameters psi_hat (5.17)"),
-        },
-        params,
-        _family_state(m) + _learning_state(m, c.p, c.q, "Sigma of (5.19), this sample"),
-        _FAMILY_CHECKS + _LEARNING_CHECKS,
-        reads_ref=True,
-        family=True,
-        learning=True,
-        anti_windup=True,
-    )
-
-
-def _neural(c: NeuralRobustController) -> CLayout:
-    m, q = c.m, c.q
-    p = q * m
-    params = [
-        *_family_params(c),
-        _vec("rows", np.arange(m), "row of Y holding each block: block i feeds output i", "NB", True),
-        _vec("Gamma", np.full(p, c.k_n), "learning gain k_n of (6.12), per weight", "P"),
-        _vec("bound", c.bound, "projection box on the weights |phi_hat| <= bound", "P"),
-    ]
-    return CLayout(
-        "nn_robust",
-        "neural-network robust controller",
-        "(6.5), (6.10)-(6.13)",
-        "risefly.controllers.neural.neural_step",
-        {
-            "M": (m, "outputs = inputs"),
-            "N": (c.n, "reference-model states"),
-            "Q": (q, "network inputs x_d = [x_m; x_m'; x_m''] (6.10)"),
-            "NB": (m, "weight columns (one per output)"),
-            "P": (p, "weights phi_hat (3N x M)"),
-        },
-        params,
-        _family_state(m) + _learning_state(m, p, q, "sigma(x_d) = tanh(x_d) of (6.11), this sample"),
-        _FAMILY_CHECKS + _LEARNING_CHECKS,
-        reads_ref=True,
-        family=True,
-        learning=True,
-        anti_windup=True,
-    )
-
-
-def _mackunis(c: MacKunis2009Controller) -> CLayout:
-    m, n = c.m, c.n
-    q = 2 * n
-    p = m * q
-    params = [
-        _vec("alpha", c.alpha, "alpha of (3.35)", "M"),
-        _vec("ks1", c.k_s + 1.0, "k_s + 1 of (3.35)", "M"),
-        _vec("beta", c.beta, "beta of (3.35)", "M"),
-        _vec("Omega_inv", np.linalg.inv(c.Omega_hat), "Omega_hat^-1 = (C B_hat)^-1, row-major", "M * M"),
-        _vec("minus_ones", -np.ones(m), "-1: the feedforward enters with a + sign", "M"),
-        _vec("rows", np.arange(m), "row of Y_A holding each block", "NB", True),
-        _vec("Gamma", np.full(p, c.Gamma_A), "adaptation gain Gamma_A, per parameter", "P"),
-        _vec("bound", np.full(p, c.bound), "projection box of theta_hat_A", "P"),
-    ]
-    state = [
-        _state("started", 1, "0 before the first sample of a run", None),
-        _state("e0", m, "e_M(0)", "M"),
-        _state("Iu", m, "int alpha u", "M"),
-        _state("Iy", m, "int alpha (k_s + 1) e_M", "M"),
-        _state("Is", m, "int beta Sgn(e_M)", "M"),
-        _state("eM", m, "e_M = y_m - y, this sample", "M"),
-        _state("ff", m, "int Y_A theta_hat_A, this sample", "M"),
-        *_learning_state(m, p, q, "")[:4],
-        _state("f", q, "regressor [x_m; x_m'], this sample", "Q"),
-    ]
-    return CLayout(
-        "mackunis2009",
-        "MacKunis (2009) robust dynamic-inversion controller",
-        "(3.35)",
-        "risefly.controllers.mackunis.mackunis_step",
-        {
-            "M": (m, "outputs = inputs"),
-            "N": (n, "reference-model states"),
-            "Q": (q, "regressor [x_m; x_m']"),
-            "NB": (m, "regressor blocks (one per output)"),
-            "P": (p, "estimated parameters theta_hat_A"),
-        },
-        params,
-        state,
-        [("alpha", "p->alpha[i] > L(0.0)"), ("beta", "p->beta[i] > L(0.0)"), *_LEARNING_CHECKS],
-        reads_ref=True,
-        learning=True,
-    )
-
-
-def _pid(c: PIDController) -> CLayout:
-    m = "M"
-    params = [
-        _scalar("tau_d", c.tau_d, "derivative low-pass time constant [s]"),
-        _vec("D", c.D, "signs of the control effectiveness", m),
-        _vec("Kp", c.Kp, "proportional gain", m),
-        _vec("Ki", c.Ki, "integral gain", m),
-        _vec("Kd", c.Kd, "derivative gain (on the measurement)", m),
-        _vec("Kff", c.Kff, "set-point feed-forward gain", m),
-        _vec("i_max", c.i_max, "integrator clamp (INFINITY: none)", m),
-        _vec("u_max", c.u_max, "output limit of the anti-windup (INFINITY: none)", m),
-    ]
-    state = [
-        _state("started", 1, "0 before the first sample of a run", None),
-        _state("I", c.m, "integrator", "M"),
-        _state("y_prev", c.m, "y of the previous sample", "M"),
-        _state("v", c.m, "filtered -y'", "M"),
-    ]
-    return CLayout(
-        "pid",
-        "per-axis PID rate controller (PX4 style, conditional-integration anti-windup)",
-        "the PID baseline of risefly.controllers.pid",
-        "risefly.controllers.pid.pid_step",
-        {"M": (c.m, "outputs = inputs")},
-        params,
-        state,
-        [
-            ("tau_d", None),
-            ("D", "p->D[i] == L(1.0) || p->D[i] == L(-1.0)"),
-            ("Kp", "p->Kp[i] > L(0.0)"),
-            ("i_max", "p->i_max[i] > L(0.0)"),
-            ("u_max", "p->u_max[i] > L(0.0)"),
-        ],
-    )
-
-
-#: CLayout function of each exportable controller, by its risefly name. Exact types: a subclass
-#: with its own kernel (e.g. the self-tuning law) must not be exported as its parent.
-LAYOUTS: dict[str, tuple[type[Controller], Callable[..., CLayout]]] = {
-    "robust": (RobustController, _robust),
-    "robust_optimal": (RobustOptimalController, _optimal),
-    "robust_adaptive": (RobustAdaptiveController, _adaptive),
-    "nn_robust": (NeuralRobustController, _neural),
-    "mackunis2009": (MacKunis2009Controller, _mackunis),
-    "pid": (PIDController, _pid),
+#: The validations of ``init``, per shipped law: what its constructor checks of the gains.
+CHECKS: dict[str, list[tuple[str, str | None]]] = {
+    "robust": _checks(*_FAMILY),
+    "robust_optimal": _checks(*_FAMILY),
+    "robust_adaptive": _checks(*_FAMILY, *_LEARNING),
+    "nn_robust": _checks(*_FAMILY, *_LEARNING),
+    "mackunis2009": _checks(("alpha", _POS), ("beta", _POS), *_LEARNING),
+    "pid": _checks(("tau_d", None), ("D", _SIGN), ("Kp", _POS), ("i_max", _POS), ("u_max", _POS)),
 }
 
-#: The own tanh's constants (the same tuples as risefly.controllers.learning.tanh_fast).
-TANH_TAYLOR = _EXPM1_TAYLOR
-TANH_POWERS = _POWERS_OF_TWO
+#: The shipped laws that are exported, by name (exact types: a subclass with its own kernel, e.g.
+#: the self-tuning law, is not its parent).
+LAYOUTS: dict[str, type[Controller]] = {
+    "robust": RobustController,
+    "robust_optimal": RobustOptimalController,
+    "robust_adaptive": RobustAdaptiveController,
+    "nn_robust": NeuralRobustController,
+    "mackunis2009": MacKunis2009Controller,
+    "pid": PIDController,
+}
+
+#: Shipped laws that are not exported, and why.
+NOT_EXPORTED = {
+    "lqr": "it reads the plant state x and is designed from the true model: an oracle baseline, not a flight law",
+    "robust_selftuning": "a tuning law: freeze its gains (risefly tune) and export robust with them",
+}
+
+_COMMENTS = {"m": "outputs = inputs", "n": "reference-model states"}
 
 
-def layout_of(controller: Controller) -> CLayout:
+def exportable(controller: Controller) -> str | None:
+    """None if ``controller`` may be exported, else the one-line reason it may not."""
+    name = controller.name
+    module = type(controller).__module__
+    own = module == "risefly" or module.startswith("risefly.")
+    known = ", ".join(LAYOUTS)
+    if name in NOT_EXPORTED and own:
+        return f"controller {name!r} cannot be exported to C: {NOT_EXPORTED[name]}; exportable: {known}"
+    if own and (name not in LAYOUTS or type(controller) is not LAYOUTS[name]):
+        return f"controller {name!r} cannot be exported to C; exportable controllers: {known}"
+    if controller.reads & {"x"}:
+        return f"controller {name!r} cannot be exported to C: it reads the plant state x, which the C step has not"
+    return None
+
+
+def _size_c(size: str, short: dict[str, str]) -> str:
+    """A layout size expression ("nb*(m+npairs)") in the short macro names ("NB * (M + NPAIRS)")."""
+    text = re.sub(r"[A-Za-z_][A-Za-z0-9_]*", lambda mt: short[mt.group(0)], size.replace(" ", ""))
+    return re.sub(r"\s*([+\-*])\s*", r" \1 ", text).replace("/ /", "//")
+
+
+def layout_of(controller: Controller, integer_fields: frozenset[str] = frozenset()) -> CLayout:
     """The C layout of ``controller``; raises InputError for a controller the exporter cannot emit."""
-    entry = LAYOUTS.get(controller.name)
-    if entry is None or type(controller) is not entry[0]:
-        known = ", ".join(LAYOUTS)
-        raise InputError(f"controller {controller.name!r} cannot be exported to C; exportable controllers: {known}")
-    lay = entry[1](controller)
+    why = exportable(controller)
+    if why is not None:
+        raise InputError(why)
+    name = controller.name
+    plan, slan = controller.param_layout, controller.state_layout
+    dims = {k: int(v) for k, v in controller.dims().items()}
+    reads_ref = bool(controller.reads & {"x_m"})
+    if reads_ref and "n" not in dims:
+        raise InputError(f"controller {name!r} reads the reference signals but its dims() gives no n")
+    where = f"controller {name}: "
+    for f in (*plan.fields, *slan.fields):
+        c_identifier(f.name, where + "field ")
+    names = [*dict.fromkeys([*plan.dims, *slan.dims, *(f.name for f in plan.fields if f.dim)])]
+    if reads_ref:
+        names.append("n") if "n" not in names else None
+    if "m" not in names:
+        names.insert(0, "m")
+    short: dict[str, str] = {}
+    docs = {f.name: f.doc for f in plan.fields if f.dim}
+    sizes: dict[str, tuple[int, str]] = {}
+    for d in ["m", *[x for x in names if x != "m"]]:
+        up = c_identifier(d, where + "dimension ").upper()
+        if up in sizes or d not in dims:
+            raise InputError(f"{where}dimension {d!r} is {'repeated' if up in sizes else 'not in its dims()'}")
+        short[d] = up
+        sizes[up] = (dims[d], _COMMENTS.get(d, docs.get(d, f"the dimension {d}")))
+    declared = plan.unpack(controller.params(), dims)._asdict()
+    params = []
+    for f in plan.fields:
+        if f.dim:
+            continue
+        values = np.asarray(declared[f.name], dtype=float).ravel()
+        integer = f.name in integer_fields and bool(np.all(values == np.round(values)))
+        size = None if f.size == "1" else _size_c(f.size, short)
+        params.append(CField(f.name, values.astype(np.int64) if integer else values, f.doc, size, integer))
+    state_sizes = slan.sizes(dims)
+    state = [
+        CField(f.name, np.zeros(state_sizes[f.name]), f.doc, None if f.size == "1" else _size_c(f.size, short))
+        for f in slan.fields
+    ]
     expected = controller.initial_state().size
-    got = sum(f.count for f in lay.state)
+    got = sum(f.count for f in state)
     if got != expected:  # the state struct must be the state vector, element for element
-        raise AssertionError(f"{controller.name}: C state has {got} reals, the kernel's state {expected}")
-    return lay
+        raise AssertionError(f"{name}: C state has {got} reals, the kernel's state {expected}")
+    pnames, snames = {f.name for f in plan.fields}, {f.name for f in slan.fields}
+    for f in slan.fields:
+        for extra in (f"c_{f.name}", f"saved_{f.name}", f"saved_c_{f.name}"):
+            if extra in snames:
+                raise InputError(f"{where}state field {extra!r} clashes with a name the C export adds")
+    if "dt" in pnames:
+        raise InputError(f"{where}parameter field 'dt' clashes with the sample time the C export adds")
+    doc = (type(controller).__doc__ or name).strip().splitlines()[0].rstrip(".")
+    fn = getattr(controller.kernel, "py_func", controller.kernel)
+    return CLayout(
+        name,
+        doc,
+        "",
+        f"{fn.__module__}.{fn.__qualname__}",
+        sizes,
+        params,
+        state,
+        list(CHECKS.get(name, [])) if name in LAYOUTS else [],
+        reads_ref=reads_ref,
+        anti_windup="D" in pnames and {"int_e", "Pi"} <= snames,
+        integral=tuple(f.name for f in slan.fields if f.integral),
+        dims=short,
+    )
