@@ -3,8 +3,9 @@
 The module (about 30 lines: a PI law with a deadzone on the error and a leaky integral) is written to
 a temporary folder put on PYTHONPATH; nothing in risefly names it. It is driven through the CLI in
 real processes: ``simulate``, ``check``, ``montecarlo`` (on a real Dask LocalCluster, whose worker
-processes import the law by the same path), ``rig run`` against the emulator, and ``export`` (which
-refuses it in one line: no C for a law nobody wrote C for). The registry assigns its tag.
+processes import the law by the same path), ``rig run`` against the emulator, and ``export`` (its
+C translated from its kernel, compiled strictly and verified against the kernel). The registry
+assigns its tag.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 import pytest
 
 from rig_util import Emulator, rig_scenario, run_rig
+from risefly.export.binding import compiler
 from risefly.rig.log import read_log
 from risefly.rig.replay import replay
 
@@ -97,10 +99,28 @@ def test_rig_run_flies_the_law_against_the_emulator(law_env, tmp_path, monkeypat
     assert replay(log)["mismatches"] == 0  # the replay rebuilt the law from its path, bit for bit
 
 
-def test_export_and_bad_paths_are_one_line_errors(law_env):
-    res = _cli(law_env, "export", "osprey", "--controller", PATH, "--out", "/tmp/risefly-user-law-export")
-    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
-    assert "my_laws:DeadzonePI" in res.stderr and "cannot be exported" in res.stderr
+@pytest.mark.skipif(compiler() is None, reason="no C compiler on this machine")
+def test_export_translates_the_law_into_strict_c_equal_to_its_kernel(law_env, tmp_path):
+    """No one wrote C for this law: the exporter translates its kernel; double equals it within 1e-12."""
+    out = tmp_path / "c"
+    res = _cli(law_env, "export", "osprey", "--controller", PATH, "--out", str(out), "--json")
+    assert res.returncode == 0, res.stderr[-2000:]
+    (row,) = json.loads(res.stdout)["controllers"]
+    assert row["controller"] == "deadzone_pi" and row["max_rel_diff_vs_kernel"] <= 1e-12, row
+    src = out / "risefly_deadzone_pi.c"
+    assert "static void deadzone_pi_step(" in src.read_text()
+    for precision in ("double", "float"):
+        if precision == "float":
+            res = _cli(law_env, "export", "osprey", "--controller", PATH, "--out", str(out), "--precision", "float",
+                       "--no-verify")  # fmt: skip
+            assert res.returncode == 0, res.stderr[-2000:]
+        flags = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-Wdouble-promotion"]
+        proc = subprocess.run(["cc", *flags, "-c", str(src), "-o", str(tmp_path / f"{precision}.o")],
+                              capture_output=True, text=True)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+
+
+def test_bad_paths_are_one_line_errors(law_env):
     bad = (("no_such_module:X", "does not import"), ("my_laws:Missing", "has no such class"),
            ("my_laws:NotALaw", "is not a risefly controller"), ("nonsense", "unknown controller"))  # fmt: skip
     for path, words in bad:

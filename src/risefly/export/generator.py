@@ -102,7 +102,7 @@ class _Member:
     """A CField as the templates see it."""
 
     def __init__(self, f: CField, up: str, precision: str) -> None:
-        self.name, self.comment, self.length = f.name, f.comment, f.size
+        self.name, self.comment, self.length = f.name, comment_text(f.comment), f.size
         self.length_text = _size_text(f.size, up)
         self.integer = f.integer
         if f.integer:
@@ -214,7 +214,9 @@ def generate(
         for fname in ("int_e", "Pi") + (("c_int_e", "c_Pi") if precision == "float" else ()):
             if fname.startswith("c_") and fname[2:] not in lay.integral:
                 continue
-            comp_fields.append(CField(f"saved_{fname}", np.zeros(lay.sizes["M"][0]), f"{fname} before this sample", "M"))
+            comp_fields.append(
+                CField(f"saved_{fname}", np.zeros(lay.sizes["M"][0]), f"{fname} before this sample", "M")
+            )
     compensation = [_Member(f, up, precision) for f in comp_fields]
     saved = [f.name[len("saved_") :] for f in comp_fields if f.name.startswith("saved_")]
     index = {f.name: i + 1 for i, f in enumerate(params_fields)}

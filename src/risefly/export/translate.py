@@ -88,9 +88,7 @@ _MATH_H = frozenset(
     "fma isnan isinf isfinite isnormal signbit fpclassify isgreater isgreaterequal isless islessequal islessgreater "
     "isunordered math_errhandling".split()
 )
-_RESERVED = (
-    frozenset({"real", "INFINITY", "NAN", "errno", "main", "NULL", "offsetof", "size_t", "assert"}) | C_KEYWORDS
-)
+_RESERVED = frozenset({"real", "INFINITY", "NAN", "errno", "main", "NULL", "offsetof", "size_t", "assert"}) | C_KEYWORDS
 
 #: NumPy/math scalar functions the subset allows: Python name -> (C double name, argument count).
 LIBM: dict[str, tuple[str, int]] = {
@@ -149,10 +147,12 @@ class Poly:
 
     @staticmethod
     def const(c: int) -> Poly:
+        """The constant ``c``."""
         return Poly({(): int(c)})
 
     @staticmethod
     def sym(name: str) -> Poly:
+        """The size macro ``name``."""
         return Poly({(name,): 1})
 
     def __add__(self, other: Poly) -> Poly:
@@ -165,6 +165,7 @@ class Poly:
         return self + other.scale(-1)
 
     def scale(self, c: int) -> Poly:
+        """Every coefficient times ``c``."""
         return Poly({k: v * c for k, v in self.terms.items()})
 
     def __mul__(self, other: Poly) -> Poly:
@@ -187,9 +188,11 @@ class Poly:
         return Poly({k: max(self.terms.get(k, 0), other.terms.get(k, 0)) for k in keys})
 
     def is_const(self) -> bool:
+        """No size macro in it."""
         return all(k == () for k in self.terms)
 
     def value(self, env: dict[str, int]) -> int:
+        """Its value for the sizes ``env``."""
         return sum(v * math.prod(env[s] for s in k) for k, v in self.terms.items())
 
     def __eq__(self, other: object) -> bool:
@@ -244,9 +247,11 @@ class Cost:
         return Cost(self.flops + other.flops, self.divisions + other.divisions, calls)
 
     def times(self, n: Poly) -> Cost:
+        """The cost of ``n`` runs (a loop's trip count)."""
         return Cost(self.flops * n, self.divisions * n, {k: v * n for k, v in self.calls.items()})
 
     def maximum(self, other: Cost) -> Cost:
+        """The costlier of two branches, coefficient by coefficient."""
         keys = set(self.calls) | set(other.calls)
         calls = {k: self.calls.get(k, Poly()).maximum(other.calls.get(k, Poly())) for k in keys}
         return Cost(self.flops.maximum(other.flops), self.divisions.maximum(other.divisions), calls)
@@ -425,13 +430,15 @@ class _FunctionTranslator:
             if isinstance(n, ast.AugAssign) and isinstance(n.target, ast.Name):
                 stores[n.target.id] = stores.get(n.target.id, 0) + 1
         self.multi = {k for k, v in stores.items() if v > 1}
-        self.holds: dict[str, str] = {}  # local -> C element it holds (integral fields)
+        self.holds: dict[str, tuple[str, str]] = {}  # local -> (C element, field) it holds (integral fields)
         self._bind(bindings)
 
     # -- errors ------------------------------------------------------------------------------
     def fail(self, node: ast.AST, what: str, hint: str = "") -> None:
         line = getattr(node, "lineno", 0)
-        raise InputError(f"kernel {self.file}:{line}: {what} is not in the kernel subset" + (f" ({hint})" if hint else ""))
+        raise InputError(
+            f"kernel {self.file}:{line}: {what} is not in the kernel subset" + (f" ({hint})" if hint else "")
+        )
 
     def ident(self, node: ast.AST, name: str) -> str:
         return c_identifier(name, f"kernel {self.file}:{getattr(node, 'lineno', 0)}: ")
@@ -593,14 +600,16 @@ class _FunctionTranslator:
         else:
             ty = self.locals[name] = v.ty
         self.env[name] = Expr(name, ty)
-        self.holds.pop(name, None)
         # a compensated update through a local: g = G[k] + inc; ...; G[k] = g
+        pend = None
         if self.ctx.precision == "float" and isinstance(value, ast.BinOp) and isinstance(value.op, ast.Add):
             pend = self._pending_accumulation(name, value, rest)
+        self.holds.pop(name, None)
+        if True:
             if pend is not None:
-                elem, comp, inc = pend
+                elem, comp, inc, _ = pend
                 self.ctx.helpers.add("rf_kadd")
-                self.holds[name] = elem
+                self.holds[name] = (elem, pend[3])
                 return [f"{ind}rf_kadd(&{elem}, &{comp}, {self._convert(inc, REAL)});", f"{ind}{name} = {elem};"], (
                     inc.cost + _flop(4)
                 )
@@ -608,14 +617,18 @@ class _FunctionTranslator:
         if isinstance(value, ast.Subscript) and self.ctx.precision == "float":
             elem, info = self.element(value, store=False, quiet=True)
             if info is not None and info[0] == "state" and info[1] in self.ctx.integral:
-                self.holds[name] = elem
+                self.holds[name] = (elem, info[1])
         return [line], v.cost
 
     def _pending_accumulation(self, name: str, value: ast.BinOp, rest: list[ast.stmt]):
         spine, first = _add_spine(value)
-        if not isinstance(first, ast.Subscript):
+        if isinstance(first, ast.Name) and first.id in self.holds:  # j = state[S.J + i]; j = j + inc
+            elem, fname = self.holds[first.id]
+            info: tuple | None = ("state", fname)
+        elif isinstance(first, ast.Subscript):
+            elem, info = self.element(first, store=False, quiet=True)
+        else:
             return None
-        elem, info = self.element(first, store=False, quiet=True)
         if info is None or info[0] != "state" or info[1] not in self.ctx.integral:
             return None
         for st in rest:  # the store of the local into the same element, with nothing in between
@@ -623,7 +636,7 @@ class _FunctionTranslator:
                 e2, i2 = self.element(st.targets[0], store=False, quiet=True)
                 if e2 == elem and isinstance(st.value, ast.Name) and st.value.id == name:
                     inc = self._increment(spine)
-                    return elem, _comp_of(elem, info), inc
+                    return elem, _comp_of(elem, info), inc, info[1]
                 if i2 is not None and i2[1] == info[1]:
                     return None
             if any(isinstance(n, ast.Name) and n.id == name and isinstance(n.ctx, ast.Store) for n in ast.walk(st)):
@@ -650,7 +663,7 @@ class _FunctionTranslator:
             if isinstance(value, ast.BinOp) and isinstance(value.op, ast.Add):
                 spine, first = _add_spine(value)
                 old_c = None
-                if isinstance(first, ast.Name) and self.holds.get(first.id) == elem:
+                if isinstance(first, ast.Name) and self.holds.get(first.id, ("",))[0] == elem:
                     old_c = elem
                 elif isinstance(first, ast.Subscript):
                     e1, _ = self.element(first, store=False, quiet=True)
@@ -660,7 +673,7 @@ class _FunctionTranslator:
                     self.ctx.helpers.add("rf_kadd")
                     self._forget(info[1])
                     return [f"{ind}rf_kadd(&{elem}, &{comp}, {inc.c});"], inc.cost + _flop(4)
-            if isinstance(value, ast.Name) and self.holds.get(value.id) == elem:  # G[k] = g after rf_kadd
+            if isinstance(value, ast.Name) and self.holds.get(value.id, ("",))[0] == elem:  # G[k] = g after rf_kadd
                 return [f"{ind}{elem} = {value.id};"], v.cost
             self._forget(info[1])
             return [f"{ind}{elem} = {self._convert(v, REAL)};", f"{ind}{comp} = RF_L(0.0);"], v.cost
@@ -669,14 +682,8 @@ class _FunctionTranslator:
         return [f"{ind}{elem} = {self._convert(v, REAL)};"], v.cost
 
     def _forget(self, fname: str) -> None:
-        for k in [k for k, e in self.holds.items() if e.startswith(f"{self._state_name()}->{fname}")]:
+        for k in [k for k, (_, f) in self.holds.items() if f == fname]:
             del self.holds[k]
-
-    def _state_name(self) -> str:
-        for b in self.env.values():
-            if isinstance(b, Vec) and b.which == "state":
-                return b.name
-        return "state"
 
     def augassign(self, st: ast.AugAssign, ind: str) -> tuple[list[str], Cost]:
         op = _BINOPS.get(type(st.op))
@@ -1120,7 +1127,9 @@ class _FunctionTranslator:
         return Expr(f"{fn}({self._convert(a, REAL, 0)}, {self._convert(b, REAL, 0)})", REAL, PRIMARY, cost)
 
     def _unary_minus(self, e: Expr) -> Expr:
-        return Expr(f"-{_par(e, UNARY)}", e.ty if e.ty != BOOL else INT, UNARY, e.cost + (_flop() if e.ty == REAL else Cost()))
+        return Expr(
+            f"-{_par(e, UNARY)}", e.ty if e.ty != BOOL else INT, UNARY, e.cost + (_flop() if e.ty == REAL else Cost())
+        )
 
     def unary(self, node: ast.UnaryOp) -> Any:
         if isinstance(node.op, ast.Not):
@@ -1134,8 +1143,10 @@ class _FunctionTranslator:
         if isinstance(node.op, ast.USub):
             e = self.scalar(node.operand)
             if e.c.startswith("RF_L(") and e.prec == PRIMARY:  # a negative literal
-                return Expr(f"RF_L(-{e.c[5:]}", REAL, PRIMARY) if not e.c.startswith("RF_L(-") else Expr(
-                    "RF_L(" + e.c[6:], REAL, PRIMARY
+                return (
+                    Expr(f"RF_L(-{e.c[5:]}", REAL, PRIMARY)
+                    if not e.c.startswith("RF_L(-")
+                    else Expr("RF_L(" + e.c[6:], REAL, PRIMARY)
                 )
             if e.c == "INFINITY":
                 return Expr("-INFINITY", REAL, UNARY)
@@ -1274,7 +1285,7 @@ class _FunctionTranslator:
         if name == "int":
             if len(args) != 1:
                 self.fail(node, "int() of other than one value")
-            setattr(args[0], "_rf_parent_int", True)
+            args[0]._rf_parent_int = True  # type: ignore[attr-defined]
             v = self.value(args[0])
             if isinstance(v, Size):
                 return v
