@@ -238,7 +238,7 @@ def generate(
         "title": comment_text(f"risefly {lay.title}"),
         "equations": lay.equations,
         "kernel": comment_text(lay.kernel),
-        "translated": ", ".join(comment_text(q) for q in tr.functions_list),
+        "translated": ", ".join(comment_text(q) for q in tr.functions_list[:-1]) or "none",
         "scenario": comment_text(scenario),
         "precision": precision,
         "ctype": precision,

@@ -325,6 +325,7 @@ class Array:
     field: str | None = None
     offset: str = ""
     param: str | None = None  # the helper parameter it is (for the writes record)
+    fieldptr: str | None = None  # ``state->G``: the field's own pointer, for element access
 
 
 @dataclass(frozen=True)
@@ -584,7 +585,7 @@ class _FunctionTranslator:
         if isinstance(v, Size) and (name in self.multi or name in self.locals):
             v = self._as_expr(v, value)  # an integer the function changes: a C variable
         if not isinstance(v, Expr):  # a compile-time binding: a size, a view, offsets, a helper
-            if name in self.locals or (old is not None and not _same_binding(old, v)):
+            if name in self.locals or (old is not None and old != v):
                 self.fail(st, f"rebinding {name!r} (a size, view or offsets) to another value")
             self.env[name] = v
             return [], Cost()
@@ -605,14 +606,12 @@ class _FunctionTranslator:
         if self.ctx.precision == "float" and isinstance(value, ast.BinOp) and isinstance(value.op, ast.Add):
             pend = self._pending_accumulation(name, value, rest)
         self.holds.pop(name, None)
-        if True:
-            if pend is not None:
-                elem, comp, inc, _ = pend
-                self.ctx.helpers.add("rf_kadd")
-                self.holds[name] = (elem, pend[3])
-                return [f"{ind}rf_kadd(&{elem}, &{comp}, {self._convert(inc, REAL)});", f"{ind}{name} = {elem};"], (
-                    inc.cost + _flop(4)
-                )
+        if pend is not None:
+            elem, comp, inc, fname = pend
+            self.ctx.helpers.add("rf_kadd")
+            self.holds[name] = (elem, fname)
+            lines = [f"{ind}rf_kadd(&{elem}, &{comp}, {self._convert(inc, REAL)});", f"{ind}{name} = {elem};"]
+            return lines, inc.cost + _flop(4)
         line = f"{ind}{name} = {self._convert(v, ty)};"
         if isinstance(value, ast.Subscript) and self.ctx.precision == "float":
             elem, info = self.element(value, store=False, quiet=True)
@@ -850,8 +849,10 @@ class _FunctionTranslator:
                 self.fail(node, f"reading {n!r} (the exported step has no {n}: t and x are not its inputs)")
             if isinstance(v, Expr) and v.c == n:
                 self.used.add(n)
-            if isinstance(v, Vec | Array):
-                self.used.add(v.name if isinstance(v, Vec) else v.param or "")
+            if isinstance(v, Array) and v.param is not None:
+                self.used.add(v.param)
+            if isinstance(v, Vec):
+                self.used.add(v.name)
             return v
         if n in ("True", "False"):
             return Expr("1" if n == "True" else "0", BOOL)
@@ -938,15 +939,14 @@ class _FunctionTranslator:
             if ref2 != ref:
                 self.fail(node, "a slice across fields")
             length = _size_diff(rest2, rest)
-            f = self._check_view(node, base.which, ref.name, rest, length)
+            self._check_view(node, base.which, ref.name, rest, length)
             ptr = f"{base.name}->{ref.name}"
             off = rest.c if rest is not None else ""
             if off in ("", "0"):
                 c_base, off = ptr, ""
             else:
                 c_base = f"({ptr} + {off})"
-            del f
-            return Array(c_base, base.which == "params", length, base.which, ref.name, off)
+            return Array(c_base, base.which == "params", length, base.which, ref.name, off, fieldptr=ptr)
         if isinstance(base, Array):
             lo_v, hi = self.value(sl.lower), self.value(sl.upper)
             lo = self._as_expr(lo_v, sl.lower)
@@ -955,31 +955,28 @@ class _FunctionTranslator:
                 length = hi.poly - lo_v.poly
             off = lo.c if lo.c != "0" else ""
             c_base = base.base if not off else f"({base.base} + {off})"
-            return Array(c_base, base.const, length, base.which, base.field, _join_off(base.offset, off))
+            if base.param is not None:  # a view of a helper's array parameter: a plain pointer
+                return Array(c_base, base.const, length, param=base.param)
+            return Array(c_base, base.const, length, base.which, base.field, _join_off(base.offset, off),
+                         fieldptr=base.fieldptr)  # fmt: skip
         self.fail(node, "a slice of something other than a parameter, state or array")
         raise AssertionError
 
-    def _check_view(self, node: ast.AST, which: str, fname: str, rest: Expr | None, length: Poly | None) -> Any:
+    def _check_view(self, node: ast.AST, which: str, fname: str, rest: Expr | None, length: Poly | None) -> None:
+        """Refuse a view whose bounds are not sizes, or that reaches past its field's end."""
         lay = self.ctx.params_layout if which == "params" else self.ctx.state_layout
         size = lay.sizes(self.ctx.dims)[fname]
         if length is None:
             self.fail(node, "a view whose length is not a size")
         start = 0
         if rest is not None:
-            v = self.value_of_size_text(rest)
-            if v is None:
+            poly = getattr(rest, "_poly", None)
+            if poly is None:
                 self.fail(node, "a view whose start is not a size")
-            start = v
+            start = poly.value(self.ctx.macro_env())
         n = length.value(self.ctx.macro_env()) if length is not None else 0
         if start < 0 or start + n > size:
             self.fail(node, f"a view of {fname} past its end ({start}..{start + n} of {size})")
-        return None
-
-    def value_of_size_text(self, e: Expr) -> int | None:
-        p = getattr(e, "_poly", None)
-        if p is None:
-            return None
-        return p.value(self.ctx.macro_env())
 
     def offset_sum(self, node: ast.expr, vec: Vec) -> tuple[FieldRef, Expr | None]:
         """Split ``P.K + i + 1`` into the field reference and the rest (None when there is none)."""
@@ -1065,10 +1062,8 @@ class _FunctionTranslator:
                     self.fail(node, f"a write into {base.base}, which the kernel reads only (an input or parameter)")
                 if base.param:
                     self.written.add(base.param)
-            if base.field is not None and base.param is None:
-                i = _join_off(base.offset, idx.c)
-                ptr = base.base if not base.offset else base.base[1:].split(" + ")[0]
-                return f"{ptr}[{i}]", (base.which, base.field)
+            if base.fieldptr is not None and base.param is None:
+                return f"{base.fieldptr}[{_join_off(base.offset, idx.c)}]", (base.which, base.field)
             return f"{base.base}[{idx.c}]", None
         if quiet:
             return "", None
@@ -1434,10 +1429,6 @@ def _size_diff(hi: Expr | None, lo: Expr | None) -> Poly | None:
     return ph - pl
 
 
-def _same_binding(a: Any, b: Any) -> bool:
-    return a == b
-
-
 def _field(lay: Layout, name: str) -> Any:
     for f in lay.fields:
         if f.name == name:
@@ -1650,7 +1641,7 @@ def translate(
     code, cost = tr.run()
     ctx.emitted.append((base, code))
     ctx.order.append(f"{fn.__module__}.{fn.__qualname__}")
-    args = tuple(n for _, n in tr.params_c if n not in ("params", "state") or True)
+    args = tuple(n for _, n in tr.params_c)
     int_fields = frozenset(k for k, only_int in ctx.int_reads.items() if only_int)
     return Translation(
         "\n".join(c for _, c in ctx.emitted),
