@@ -156,6 +156,9 @@ def test_a_law_of_ones_own_exports_and_equals_its_kernel(tmp_path, monkeypatch):
         ("        err = -e[i]\n", "        err = -e[i]\n        tmp = np.zeros(m)\n", "numpy.zeros()"),
         ("        err = -e[i]\n", "        err = -e[i]\n        print(err)\n", "the name 'print'"),
         ("        err = -e[i]\n", "        err = t * e[i]\n", "reading 't'"),
+        ("        err = -e[i]\n", "        err = -e[-1]\n", "a negative index"),
+        ("        err = -e[i]\n", "        err = -ref[i]\n", "reading 'ref' (the law's reads do not name x_m"),
+        ("        err = -e[i]\n", "        err = -e[i] // 2.0\n", "'//' of run-time values"),
     ],
 )
 def test_outside_the_subset_is_one_line_naming_the_line(tmp_path, monkeypatch, old, new, message):

@@ -22,6 +22,10 @@ The kernel subset
 - calls of other ``@kernel`` functions (each becomes a ``static`` C function, specialised for
   the sizes it is called with).
 
+Two Python facts the C does not keep, so a kernel must not rely on them: after ``for i in range(n)``
+Python leaves ``i = n - 1`` where C leaves ``n``; and a negative index counts from the end in Python
+(a negative constant index is refused, a run-time one is not checked, as numba does not check it).
+
 Anything else (``while``, a list, a string, a NumPy array constructor, a call of a Python
 function, an attribute of something other than a layout's offsets, ...) is refused with one line
 naming the construct and its source line (:class:`risefly.errors.InputError`). Identifiers pass
@@ -387,6 +391,7 @@ class _FileContext:
     reads_ref: bool = False
     names: set[str] = field(default_factory=set)
     order: list[str] = field(default_factory=list)
+    stack: list[Any] = field(default_factory=list)  #: functions being translated (no recursion)
 
     def macro_env(self) -> dict[str, int]:
         return {self.sizes[k]: v for k, v in self.dims.items() if k in self.sizes}
@@ -846,7 +851,12 @@ class _FunctionTranslator:
         if n in self.env:
             v = self.env[n]
             if v is None:
-                self.fail(node, f"reading {n!r} (the exported step has no {n}: t and x are not its inputs)")
+                why = (
+                    "the law's reads do not name x_m, so the C step gets no reference signals"
+                    if n == "ref"
+                    else f"the exported step has no {n}: t and x are not its inputs"
+                )
+                self.fail(node, f"reading {n!r} ({why})")
             if isinstance(v, Expr) and v.c == n:
                 self.used.add(n)
             if isinstance(v, Array) and v.param is not None:
@@ -1057,6 +1067,8 @@ class _FunctionTranslator:
             idx = self.scalar(node.slice)
             if idx.ty == REAL:
                 self.fail(node, "a real number as an index")
+            if re.fullmatch(r"\(?-[0-9]+\)?", idx.c):
+                self.fail(node, "a negative index (C has no indexing from the end)")
             if store:
                 if base.const:
                     self.fail(node, f"a write into {base.base}, which the kernel reads only (an input or parameter)")
@@ -1540,6 +1552,8 @@ def _spec_key(args: list[Any]) -> tuple:
 
 def _specialise(ctx: _FileContext, dispatcher: Any, args: list[Any], node: ast.AST, caller: Any) -> tuple[str, _Spec]:
     fn = dispatcher.py_func
+    if fn in ctx.stack:
+        caller.fail(node, f"a recursive call of {fn.__name__}")
     key = (fn, _spec_key(args))
     if key in ctx.specs:
         spec = ctx.specs[key][1]
@@ -1562,7 +1576,9 @@ def _specialise(ctx: _FileContext, dispatcher: Any, args: list[Any], node: ast.A
         else:
             bindings.append(a)
     tr = _FunctionTranslator(ctx, fn, cname, bindings, top=False)
+    ctx.stack.append(fn)
     code, cost = tr.run()
+    ctx.stack.pop()
     ctx.emitted.append((cname, code))
     ctx.order.append(f"{fn.__module__}.{fn.__qualname__}")
     all_params: list[tuple[str | None, str]] = []
@@ -1638,6 +1654,7 @@ def translate(
     base = c_identifier(fn.__name__, f"kernel {_where(fn)[0]}:{_where(fn)[1]}: ")
     ctx.names.add(base)
     tr = _FunctionTranslator(ctx, fn, base, bindings, top=True)
+    ctx.stack.append(fn)
     code, cost = tr.run()
     ctx.emitted.append((base, code))
     ctx.order.append(f"{fn.__module__}.{fn.__qualname__}")
