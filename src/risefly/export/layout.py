@@ -167,8 +167,8 @@ def layout_of(controller: Controller, integer_fields: frozenset[str] = frozenset
     for f in (*plan.fields, *slan.fields):
         c_identifier(f.name, where + "field ")
     names = [*dict.fromkeys([*plan.dims, *slan.dims, *(f.name for f in plan.fields if f.dim)])]
-    if reads_ref:
-        names.append("n") if "n" not in names else None
+    if reads_ref and "n" not in names:
+        names.append("n")
     if "m" not in names:
         names.insert(0, "m")
     short: dict[str, str] = {}
