@@ -93,6 +93,19 @@ class NAME_law(Controller):
 '''
 
 
+@pytest.fixture(autouse=True)
+def _registry_restored():
+    """The test laws register themselves; later tests in this process see the registry as before."""
+    from risefly.controllers import registry
+
+    tables = (registry.CONTROLLERS, registry.KERNELS, registry._KIND_OWNER)
+    saved = [dict(t) for t in tables]
+    yield
+    for table, before in zip(tables, saved, strict=True):
+        table.clear()
+        table.update(before)
+
+
 def _law(tmp_path, monkeypatch, name, source=LAW):
     folder = tmp_path / name
     folder.mkdir()
