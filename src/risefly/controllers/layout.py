@@ -54,6 +54,9 @@ class Field:
         The same in every run of a batch (a mode, the plant's structure: rows, pairs); the batched
         engine reads it once per group of runs (:mod:`risefly.montecarlo.lanegen`) and refuses a
         batch whose runs differ in it. Dimension fields are structure too.
+    integral : bool
+        A running sum of the state (a forward-Euler integral, an accumulated update): the C
+        export's float build keeps it as a compensated (Kahan) sum (:mod:`risefly.export.translate`).
     """
 
     name: str
@@ -61,6 +64,7 @@ class Field:
     doc: str = ""
     dim: bool = False
     structure: bool = False
+    integral: bool = False
 
     def names(self) -> list[str]:
         """Dimension names the size expression uses."""
