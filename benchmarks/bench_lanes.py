@@ -30,7 +30,7 @@ import numpy as np
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "docs" / "howto" / "examples"
 
-LANE_BY_LANE = '''
+LANE_BY_LANE = """
 from risefly.controllers.dispatch import controller_step
 from risefly.jit import loop
 
@@ -41,7 +41,7 @@ TAG = {tag!r}
 def lanes(params, state, t, dt, e, y, ym, ref, x, u, scr):
     for ll in range(params.shape[1]):
         controller_step(TAG, params[:, ll], state[:, ll], t, dt, e[:, ll], y[:, ll], ym, ref, x[:, ll], u[:, ll])
-'''
+"""
 
 
 def measure(law: str, runs: int, repeat: int, lane_by_lane: bool) -> dict:

@@ -91,7 +91,7 @@ def test_a_structure_field_that_differs_between_runs_is_refused():
 
 
 BAD = {
-    "while": ("    while e[0] > 0.0:\n        u[0] = 0.0\n", "'while' statement"),
+    "while": ("    while e[0] > 0.0:\n        u[0] = 0.0\n", "'while' is not in the kernel subset"),
     "comprehension": ("    u[0] = [v for v in e][0]\n", "a ListComp expression"),
     "unknown call": ("    u[0] = print(e[0])\n", "'print'"),
     "string": ("    u[0] = len('text')\n", "'len'"),

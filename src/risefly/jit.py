@@ -46,4 +46,3 @@ exact_loop = njit(cache=True, nogil=True, error_model="numpy")
 #: :meth:`risefly.controllers.layout.Layout.index_function`): they have no source file, so they are
 #: not cached on their own, and are inlined at numba's IR level into the cached functions that call them.
 generated_helper = njit(nogil=True, inline="always")
-

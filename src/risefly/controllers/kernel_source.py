@@ -21,6 +21,7 @@ from __future__ import annotations
 import ast
 import inspect
 import math
+import os
 import textwrap
 from dataclasses import dataclass
 from typing import Any
@@ -82,8 +83,8 @@ class KernelSource:
         return [a.arg for a in self.tree.args.args]
 
     def where(self, node: ast.AST) -> str:
-        """``file:line`` of a node of the tree."""
-        return f"{self.filename}:{self.first_line + getattr(node, 'lineno', 1) - 1}"
+        """``file:line`` of a node of the tree (the file's base name)."""
+        return f"{os.path.basename(self.filename)}:{self.first_line + getattr(node, 'lineno', 1) - 1}"
 
     def resolve(self, name: str) -> Any:
         """The module-level object ``name`` refers to (None when it is not a global)."""
@@ -125,7 +126,7 @@ def index_layout(obj: Any) -> Any:
 
 
 def _refuse(ks: KernelSource, node: ast.AST, what: str) -> InputError:
-    return InputError(f"kernel {ks.name} at {ks.where(node)}: {what} is not in the kernel subset (loops over "
+    return InputError(f"kernel {ks.where(node)}: {what} is not in the kernel subset (loops over "
                       "range, arithmetic, comparisons, math/NumPy scalar functions, calls of other kernels, "
                       "layout fields); rewrite it in that style")  # fmt: skip
 
@@ -138,7 +139,7 @@ def check_subset(ks: KernelSource) -> None:
     for node in (n for stmt in fn.body for n in ast.walk(stmt)):
         if isinstance(node, ast.stmt):
             if not isinstance(node, _STATEMENTS):
-                raise _refuse(ks, node, f"a '{type(node).__name__.lower()}' statement")
+                raise _refuse(ks, node, f"'{type(node).__name__.lower()}'")
             if isinstance(node, ast.Assign) and len(node.targets) != 1:
                 raise _refuse(ks, node, "a chained assignment")
             if isinstance(node, ast.For):

@@ -73,6 +73,7 @@ from typing import Any
 
 import numpy as np
 
+from risefly.controllers.kernel_source import check_subset, kernel_source
 from risefly.controllers.layout import Layout
 from risefly.errors import InputError
 
@@ -411,6 +412,7 @@ class _FunctionTranslator:
 
     def __init__(self, ctx: _FileContext, fn: Any, cname: str, bindings: list[Any], top: bool) -> None:
         self.ctx, self.fn, self.cname, self.top = ctx, fn, cname, top
+        check_subset(kernel_source(fn))  # the subset the lanes take too; C's own limits are checked below
         self.file, first = _where(fn)
         src = textwrap.dedent(inspect.getsource(fn))
         tree = ast.parse(src)

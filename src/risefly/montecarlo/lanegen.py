@@ -135,7 +135,7 @@ class _LaneWriter:
         return out
 
     def _refuse(self, node: ast.AST, what: str) -> InputError:
-        return InputError(f"kernel {self.ks.name} at {self.ks.where(node)}: {what} cannot run across lanes; "
+        return InputError(f"kernel {self.ks.where(node)}: {what} cannot run across lanes; "
                           "rewrite it in the kernel subset")  # fmt: skip
 
     def kind(self, e: ast.expr) -> str:
