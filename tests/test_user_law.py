@@ -86,6 +86,7 @@ def test_montecarlo_on_dask_workers_that_import_the_law_by_its_path(law_env, tmp
 def test_rig_run_flies_the_law_against_the_emulator(law_env, tmp_path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", law_env["PYTHONPATH"])  # rig_util starts the processes with os.environ
     monkeypatch.syspath_prepend(law_env["PYTHONPATH"].split(os.pathsep)[0])  # and the replay runs here
+    monkeypatch.delenv("RISEFLY_CONTROLLERS", raising=False)  # the replay's resolve names the module there: undone
     scen = rig_scenario(tmp_path, rate=200.0, arm_after=20)
     emu = Emulator(scen, tmp_path, "--lockstep")  # the law is under test here, not the machine's timing
     log = tmp_path / "run.rflog"
