@@ -15,7 +15,16 @@ from risefly.actuators import ActuatorLimits
 from risefly.controllers.base import Controller
 from risefly.controllers.dispatch import kind_tag
 from risefly.disturbances import Disturbance
-from risefly.engine.kernel import RECORD_ROW, STREAM, run_loop
+from risefly.engine.kernel import (
+    RECORD_ROW,
+    STREAM,
+    LoopLaw,
+    LoopOptions,
+    LoopPlant,
+    LoopReference,
+    LoopSpan,
+    run_loop,
+)
 from risefly.engine.plant_arrays import plant_arrays
 from risefly.engine.watch import Watch
 from risefly.errors import InputError
@@ -251,7 +260,7 @@ def simulate(
         limits = (True, opt.limits.saturation, opt.limits.rate)
     nl = (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient)
     sensor = (np.zeros(m), 0) if opt.noise is None else opt.noise.kernel_argument()
-    plant_arg = (cp.A, cp.B, cp.C, nl, (cp.gust_vector, cp.gust_params), sensor)
+    plant_arg = LoopPlant(cp.A, cp.B, cp.C, nl, (cp.gust_vector, cp.gust_params), sensor)
     dist_arg = None if dist is None else (dist.vector, np.array([dist.start, dist.stop]))
     signals = np.empty(0) if controller.reads & {"x_m", "x"} else None
     tag, params, second = kind_tag(controller.kind), controller.params(), controller.reads_second_derivative
@@ -265,20 +274,20 @@ def simulate(
 
     def options_for(k0, k1, base):
         """The options argument of samples k0..k1, u_m row r at table row r - base."""
-        return (opt.integrator == "rk4", opt.dt, int(opt.substeps), opt.divergence_bound, limits,
-                (k0, k1, N - 1, base, every))  # fmt: skip
+        return LoopOptions(opt.integrator == "rk4", opt.dt, int(opt.substeps), opt.divergence_bound, limits,
+                           LoopSpan(k0, k1, N - 1, base, every))  # fmt: skip
 
     def chunk(k0, k1):
         """The reference and options arguments of samples k0..k1 (u_m sampled for them)."""
         base = max(k0 - 1, 0) * per  # the previous sample's row too (u_m' by backward difference)
         top = min((k1 + 1) * per, opt.n_steps * per)
         um = reference.sample_grid(base, top, opt.dt / per)  # = sample_inputs(opt.input_times(base, top))
-        return (reference.A_m, reference.B_m, um), options_for(k0, k1, base)
+        return LoopReference(reference.A_m, reference.B_m, um), options_for(k0, k1, base)
 
     def run(cstate, record, stream, carry, k0, k1, prepared=None):
         reference_arg, options_arg = prepared or chunk(k0, k1)
-        return run_loop(plant_arg, dist_arg, reference_arg, (tag, params, cstate, second), signals, options_arg,
-                        record, stream, carry)  # fmt: skip
+        return run_loop(plant_arg, dist_arg, reference_arg, LoopLaw(tag, params, cstate, second), signals,
+                        options_arg, record, stream, carry)  # fmt: skip
 
     def new_carry() -> np.ndarray:
         return np.concatenate((x0v, reference.x_m0, np.zeros(m), [0.0]))

@@ -15,6 +15,8 @@ Status codes returned: 0 finished, 1 a state left the finite/bounded region, 2 a
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from risefly.controllers.dispatch import controller_step
@@ -37,6 +39,63 @@ RECORD_ROW = Layout(
 )
 # the work buffer of run_loop starts with one record row in this order, copied to R in one pass
 assert [f.name for f in RECORD_ROW.fields] == ["x", "x_m", "y", "y_m", "u", "u_cmd"]
+
+
+class LoopPlant(NamedTuple):
+    """The plant as :func:`run_loop` reads it.
+
+    ``nl`` = (state, of, function, coefficient) arrays of the nonlinear terms, ``gust`` = (vector,
+    [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]), ``sensor`` = (std, seed): the
+    controller reads y + v, e + v with v of :mod:`risefly.noise` (all std 0 is off).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    nl: tuple
+    gust: tuple
+    sensor: tuple
+
+
+class LoopReference(NamedTuple):
+    """The reference model (3.1): u_m sampled on the integration grid from global row ``base``."""
+
+    A_m: np.ndarray
+    B_m: np.ndarray
+    um_table: np.ndarray
+
+
+class LoopLaw(NamedTuple):
+    """The controller: its kind tag, parameters, state (copied in and back out), and whether it reads x_m''."""
+
+    tag: tuple
+    params: np.ndarray
+    state: np.ndarray
+    second: bool
+
+
+class LoopSpan(NamedTuple):
+    """Samples k0..k1 of a run whose last sample is k_last; u_m row r at ``um_table[r - base]``.
+
+    ``every``: record every ``every``-th sample.
+    """
+
+    k0: int
+    k1: int
+    k_last: int
+    base: int
+    every: int
+
+
+class LoopOptions(NamedTuple):
+    """Integrator (``rk4``), dt, substeps, the divergence bound, ``limits`` = (enabled, saturation, rate), the span."""
+
+    rk4: bool
+    dt: float
+    substeps: int
+    bound: float
+    limits: tuple
+    span: LoopSpan
 
 
 @kernel
@@ -191,21 +250,17 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
 
     Arguments are grouped as :func:`_derivative`'s:
 
-    - ``plant`` = (A, B, C, nl, gust, sensor), ``nl`` = (state, of, function, coefficient) arrays,
-      ``gust`` = (vector, [enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]),
-      ``sensor`` = (std, seed): the controller reads y + v, e + v with v of :mod:`risefly.noise`
-      (a runtime switch: all std 0 is off); record, metrics and bounds use the true y;
+    - ``plant`` a :class:`LoopPlant` (a runtime switch: all sensor std 0 is off); record, metrics
+      and bounds use the true y;
     - ``dist`` None or (vector, [start, stop]) (type-level: None is pruned at compile time);
-    - ``reference`` = (A_m, B_m, um_table): u_m on the integration grid from global row ``base``;
-    - ``controller`` = (kind tag, params, state, second): the state is copied into the work
-      buffer and back on return; ``second``: the kernel reads x_m'';
+    - ``reference`` a :class:`LoopReference`;
+    - ``controller`` a :class:`LoopLaw`: the state is copied into the work buffer and back on
+      return; ``second``: the kernel reads x_m'';
     - ``signals`` None, or an array (a type-level flag; its contents are not used): then the
       controller gets the reference signals [x_m, x_m', x_m''] (x_m'' = A_m x_m' + B_m u_m', u_m'
       by backward difference of the samples, 0 at t = 0; computed only when ``second``, else left
       0) and the plant state x (the robust controller reads neither);
-    - ``options`` = (rk4, dt, substeps, bound, limits, span), ``limits`` = (enabled, saturation,
-      rate), ``span`` = (k0, k1, k_last, base, every): run samples k0..k1 of a run whose last
-      sample is k_last, u_m row r at ``um_table[r - base]``, record every ``every``-th sample.
+    - ``options`` a :class:`LoopOptions`, its ``span`` a :class:`LoopSpan`.
       ``rk4`` False: Euler reads u_m at t_k + s h (``substeps`` rows of ``um_table`` per sample);
       True: RK4 reads t_k + j h / 2 (``2 substeps`` rows per sample); h = dt / substeps;
     - ``R`` the record: row k // every is :data:`RECORD_ROW` at t_k = k dt for k a multiple of

@@ -33,7 +33,19 @@ from numba.extending import overload
 
 from risefly.controllers.dispatch import tag_kind
 from risefly.controllers.registry import controller_of_kind
-from risefly.engine.kernel import RECORD_ROW, _nl, _row, _row_at, _row_of, run_loop
+from risefly.engine.kernel import (
+    RECORD_ROW,
+    LoopLaw,
+    LoopOptions,
+    LoopPlant,
+    LoopReference,
+    LoopSpan,
+    _nl,
+    _row,
+    _row_at,
+    _row_of,
+    run_loop,
+)
 from risefly.jit import FAST, exact_helper, lane, loop
 from risefly.montecarlo.lanegen import LANES, lanes_for
 from risefly.noise import noise_sample
@@ -494,14 +506,15 @@ def reference_trajectory(reference, controller, options, n: int, m: int, C: np.n
     R = np.empty((N, RECORD_ROW.size({"n": n, "m": m})))
     zero_nl = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     signals = np.empty(0) if controller.reads & {"x_m", "x"} else None
-    plant = (np.zeros((n, n)), np.zeros((n, m)), C, zero_nl, (np.zeros(n), np.zeros(7)), (np.zeros(m), 0))
-    ctrl = (kind_tag(controller.kind), controller.params(), controller.initial_state(),
-            controller.reads_second_derivative)  # fmt: skip
+    plant = LoopPlant(np.zeros((n, n)), np.zeros((n, m)), C, zero_nl, (np.zeros(n), np.zeros(7)), (np.zeros(m), 0))
+    ctrl = LoopLaw(kind_tag(controller.kind), controller.params(), controller.initial_state(),
+                   controller.reads_second_derivative)  # fmt: skip
     limits = (False, np.full(m, np.inf), np.full(m, np.inf))
-    opts = (options.integrator == "rk4", options.dt, int(options.substeps), np.inf, limits, (0, N - 1, N - 1, 0, 1))
+    opts = LoopOptions(options.integrator == "rk4", options.dt, int(options.substeps), np.inf, limits,
+                       LoopSpan(0, N - 1, N - 1, 0, 1))  # fmt: skip
     carry = np.concatenate((np.zeros(n), reference.x_m0, np.zeros(m), [0.0]))
-    count, status, _ = run_loop(plant, None, (reference.A_m, reference.B_m, um_table), ctrl, signals, opts, R, None,
-                                carry)  # fmt: skip
+    ref = LoopReference(reference.A_m, reference.B_m, um_table)
+    count, status, _ = run_loop(plant, None, ref, ctrl, signals, opts, R, None, carry)
     if count != N:  # a controller output went NaN on the resting plant: the reference itself is fine
         raise RuntimeError("reference trajectory: the run at rest stopped early")
     cols = RECORD_ROW.slices({"n": n, "m": m})
