@@ -3,8 +3,9 @@
 The compiled tick is ``risefly rig run``'s (:func:`risefly.rig.tick.rig_tick`: decode, checks,
 arming, controller sample, limits, encode, log row in one call). The baseline does the same work as
 the loop did before that call existed: a Python decoder (``struct`` and a table CRC), a Python check
-loop, the 24-argument call of the compiled :func:`risefly.fdm.sample.flight_sample`, and a Python
-encoder. Both decode the same frames and must send the same command bytes (checked first).
+loop, a call of the compiled :func:`risefly.fdm.sample.flight_sample` (its specialisation, bound
+once: :func:`risefly.jit.specialisation`), and a Python encoder. Both decode the same frames and
+must send the same command bytes (checked first).
 
 Two regimes, interleaved in blocks: **hot** (ticks back to back) and **sleeping** (a 1 ms sleep
 between ticks, as a 1 kHz loop does: the caches go cold in between, which is what the real loop
@@ -23,7 +24,8 @@ import time
 
 import numpy as np
 
-from risefly.fdm.sample import flight_sample
+from risefly.fdm.sample import Law, RefModel, SampleBuffers, SampleInputs, flight_sample
+from risefly.jit import specialisation
 from risefly.rig import protocol as proto
 from risefly.rig import tick as tk
 from risefly.rig.config import load_rig
@@ -59,6 +61,16 @@ class PythonTick:
         self.k, self.seq, self.buf = 0, 1, bytearray()
         self.um_rows = list(loop.um)
         self.m_low, self.m_high = loop.m_low, loop.m_high
+        self.law = Law(params=loop.params, state=self.state, limits=loop.limits, anti_windup=loop.anti_windup)
+        self.model = RefModel(A=loop.Am, B=loop.Bm, C=loop.C, Ad=loop.Ad, Bd=loop.Bd)
+        self.out = SampleBuffers(xm=self.xm, ref=self.ref, u=self.u_cmd, u_app=self.u_sat, ym=self.ym, e=self.e,
+                                 nxt=self.nxt, saved=self.saved)  # fmt: skip
+        self.sample = specialisation(flight_sample, loop.tag, self.law, self.model, self._inputs(0), self.out)
+
+    def _inputs(self, k: int) -> SampleInputs:
+        lp, rows = self.lp, self.um_rows
+        return SampleInputs(t=k * lp.dt, dt=lp.dt, y=self.y, um=rows[k], um_prev=rows[k - 1] if k else rows[0],
+                            xv=self.ref)  # fmt: skip
 
     def tick(self, data: bytes) -> bytes:
         lp, buf = self.lp, self.buf
@@ -83,11 +95,7 @@ class PythonTick:
                 self.y[i] = v
                 if not (self.m_low[i] <= v <= self.m_high[i] and math.isfinite(v)):
                     raise RuntimeError("out of range")
-        rows, k = self.um_rows, self.k
-        flight_sample(lp.tag, lp.params, self.state, k * lp.dt, lp.dt, self.y, self.xm, rows[k],
-                      rows[k - 1] if k else rows[0], lp.Am, lp.Bm, lp.C, lp.Ad, lp.Bd, self.ref, self.ref,
-                      lp.limits, lp.anti_windup, self.u_cmd, self.u_sat, self.ym, self.e, self.nxt,
-                      self.saved)  # fmt: skip
+        self.sample(lp.tag, self.law, self.model, self._inputs(self.k), self.out)
         self.k += 1
         out = [0.0] * len(self.y)
         for i in range(len(self.y)):
@@ -107,17 +115,17 @@ def armed_loop() -> RigLoop:
     loop = RigLoop(scen, rig, link=None, status=False)  # type: ignore[arg-type]
     loop._prepare(3600.0)
     for s in range(rig.arm_after):
-        loop.ist[tk.I_TICK] = s
+        loop.ist[tk.I.tick] = s
         loop._tick(tk.READ | tk.WRITE, proto.encode(proto.MEASUREMENT, s + 1, 0, [0.0, 0.0]))
-    assert loop.ist[tk.I_STATE] == tk.ARMED
-    loop.ist[tk.I_T_US] = 0
+    assert loop.ist[tk.I.state] == tk.ARMED
+    loop.ist[tk.I.t_us] = 0
     return loop
 
 
 def compiled_tick(loop: RigLoop):
     def tick(data: bytes) -> bytes:
         loop._tick(tk.READ | tk.WRITE, data)
-        loop.ist[tk.I_TICK] += 1
+        loop.ist[tk.I.tick] += 1
         return loop.wire.tobytes()
 
     return tick
@@ -149,8 +157,8 @@ def main() -> None:
     # both must send the same command frames on the same measurement frames (armed alike, t_us 0)
     lc, lp = armed_loop(), armed_loop()
     comp, py = compiled_tick(lc), PythonTick(lp)
-    py.k, py.seq, py.state[:] = lp.k_ctrl, int(lp.ist[tk.I_CMD_SEQ]), lp.state
-    py.xm[:], py.u_prev[:] = lp.arrays.views["xm"], lp.arrays.views["u_prev"]
+    py.k, py.seq, py.state[:] = lp.k_ctrl, int(lp.ist[tk.I.cmd_seq]), lp.state
+    py.xm[:], py.u_prev[:] = lp.arrays.views.xm, lp.arrays.views.u_prev
     check = frames(2000, 1000)
     differ = sum(comp(d) != py.tick(d) for d in check)
     print(f"check: {len(check)} ticks, {differ} command frames differ between the compiled and the Python tick")

@@ -198,7 +198,7 @@ def test_reference_model_and_limits_match_flight_sample(exported, table72, tmp_p
     from scipy.linalg import expm
 
     from risefly.controllers.dispatch import kind_tag
-    from risefly.fdm.sample import anti_windup_fields, flight_sample
+    from risefly.fdm.sample import Law, RefModel, SampleBuffers, SampleInputs, anti_windup_fields, flight_sample
 
     res = exported["double"]
     sc, runs = table72["robust"]
@@ -243,10 +243,13 @@ def test_reference_model_and_limits_match_flight_sample(exported, table72, tmp_p
     C = np.ascontiguousarray(sc.plant.C)
     Am, Bm, dt = sc.reference.A_m, sc.reference.B_m, sc.options.dt
     aw, saved = anti_windup_fields(ctrl), np.zeros(8)
+    law = Law(params=params, state=state, limits=lim, anti_windup=aw)
+    model = RefModel(A=Am, B=Bm, C=C, Ad=Ad, Bd=Bd)
+    out = SampleBuffers(xm=xm, ref=empty, u=u, u_app=ua, ym=ym, e=e, nxt=scratch, saved=saved)
     for k in range(n):
         prev = UM[k - 1] if k else UM[0]
-        flight_sample(tag, params, state, k * dt, dt, Y[k], xm, UM[k], prev,
-                      Am, Bm, C, Ad, Bd, empty, empty, lim, aw, u, ua, ym, e, scratch, saved)  # fmt: skip
+        inputs = SampleInputs(t=k * dt, dt=dt, y=Y[k], um=UM[k], um_prev=prev, xv=empty)
+        flight_sample(tag, law, model, inputs, out)
         ym_k[k], uc_k[k], ua_k[k] = ym, u, ua
     assert np.any(ua_k != uc_k)  # the limits were active
     assert relative_difference(YM, ym_k) <= 1e-12

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rig_util import rig_scenario
-from risefly.fdm.sample import flight_sample
+from risefly.fdm.sample import Law, RefModel, SampleBuffers, SampleInputs, flight_sample
 from risefly.rig import protocol as proto
 from risefly.rig import tick as tk
 from risefly.rig.config import parse_rig
@@ -44,7 +44,7 @@ class Device:
 
     def step(self, data=b"", pre_host=0):
         ist = self.loop.ist
-        ist[tk.I_TICK], ist[tk.I_PRE_HOST], ist[tk.I_PRE_LINK] = self.tick, pre_host, 0
+        ist[tk.I.tick], ist[tk.I.pre_host], ist[tk.I.pre_link] = self.tick, pre_host, 0
         self.loop._tick(tk.READ | tk.WRITE, data)
         self.tick += 1
         (cmd,) = self.commands.feed(self.loop.wire.tobytes())
@@ -56,12 +56,12 @@ def test_disarmed_commands_safe_then_arms_after_n_fresh_frames(tmp_path):
     dev = Device(loop)
     for k in range(ARM_AFTER - 1):
         cmd = dev.step(dev.frame([0.1, 0.2]))
-        assert loop.ist[tk.I_STATE] == tk.DISARMED and cmd.flags == 0 and cmd.values == (0.0, 0.0)
+        assert loop.ist[tk.I.state] == tk.DISARMED and cmd.flags == 0 and cmd.values == (0.0, 0.0)
         assert cmd.seq == k + 1  # 0 is the hello frame's
     dev.step()  # a tick without a frame does not count towards arming
-    assert loop.ist[tk.I_STATE] == tk.DISARMED
+    assert loop.ist[tk.I.state] == tk.DISARMED
     cmd = dev.step(dev.frame([0.1, 0.2]))
-    assert loop.ist[tk.I_STATE] == tk.ARMED and loop.ist[tk.I_ARMED_NOW] == 1
+    assert loop.ist[tk.I.state] == tk.ARMED and loop.ist[tk.I.armed_now] == 1
     assert cmd.flags & proto.FLAG_ARMED and loop.k_ctrl == 1
 
 
@@ -71,7 +71,7 @@ def test_out_of_range_while_disarmed_restarts_the_count_without_a_fault(tmp_path
     for _ in range(ARM_AFTER - 1):
         dev.step(dev.frame([0.0, 0.0]))
     dev.step(dev.frame([500.0, 0.0]))  # pitch rate range is +-97.4 deg/s
-    assert loop.ist[tk.I_STATE] == tk.DISARMED and loop.ist[tk.I_GOOD] == 0 and loop.ist[tk.I_FAULT] == 0
+    assert loop.ist[tk.I.state] == tk.DISARMED and loop.ist[tk.I.good] == 0 and loop.ist[tk.I.fault] == 0
 
 
 def _armed(tmp_path, **rig):
@@ -79,7 +79,7 @@ def _armed(tmp_path, **rig):
     dev = Device(loop)
     for _ in range(ARM_AFTER):
         dev.step(dev.frame([0.0, 0.0]))
-    assert loop.ist[tk.I_STATE] == tk.ARMED
+    assert loop.ist[tk.I.state] == tk.ARMED
     return loop, dev
 
 
@@ -109,19 +109,19 @@ def test_each_frame_fault_sends_safe_in_the_same_tick(tmp_path, case, code, bad_
         "3 bad frames": lambda: _corrupted(dev, 3),
     }[case]()
     cmd = dev.step(raw)
-    assert loop.ist[tk.I_FAULT] == code and loop.ist[tk.I_STATE] == tk.FAULT
+    assert loop.ist[tk.I.fault] == code and loop.ist[tk.I.state] == tk.FAULT
     assert cmd.flags == 0 and cmd.values == (0.0, 0.0)
     if bad_i is not None:
-        assert loop.ist[tk.I_BAD_I] == bad_i
+        assert loop.ist[tk.I.bad_i] == bad_i
     # latched: the next good frame changes nothing, and no second fault is reported
     cmd = dev.step(dev.frame([0.0, 0.0]))
-    assert loop.ist[tk.I_STATE] == tk.FAULT and loop.ist[tk.I_FAULT] == 0 and cmd.flags == 0
+    assert loop.ist[tk.I.state] == tk.FAULT and loop.ist[tk.I.fault] == 0 and cmd.flags == 0
 
 
 def test_two_bad_frames_then_a_good_one_do_not_fault(tmp_path):
     loop, dev = _armed(tmp_path)
     dev.step(_corrupted(dev, 2) + dev.frame([0.0, 0.0]))
-    assert loop.ist[tk.I_STATE] == tk.ARMED and loop.ist[tk.I_BAD_RUN] == 0
+    assert loop.ist[tk.I.state] == tk.ARMED and loop.ist[tk.I.bad_run] == 0
 
 
 def test_silent_link_faults_after_k_ticks_and_first_fault_wins(tmp_path):
@@ -129,23 +129,23 @@ def test_silent_link_faults_after_k_ticks_and_first_fault_wins(tmp_path):
     for _ in range(3):
         assert dev.step().flags & proto.FLAG_ARMED  # held measurement: still armed
     dev.step(pre_host=tk.FAULT_SIGNAL)  # the 4th silent tick: the frame's own check comes first
-    assert loop.ist[tk.I_FAULT] == tk.FAULT_SILENT and loop.ist[tk.I_SILENT] == 4
+    assert loop.ist[tk.I.fault] == tk.FAULT_SILENT and loop.ist[tk.I.silent] == 4
 
 
 def test_host_fault_latches_when_the_frame_is_good(tmp_path):
     loop, dev = _armed(tmp_path)
     cmd = dev.step(dev.frame([0.0, 0.0]), pre_host=tk.FAULT_OVERRUN)
-    assert loop.ist[tk.I_FAULT] == tk.FAULT_OVERRUN and cmd.flags == 0
-    assert loop.ist[tk.I_FLAGS] & F_STEPPED == 0  # not stepped once faulted
+    assert loop.ist[tk.I.fault] == tk.FAULT_OVERRUN and cmd.flags == 0
+    assert loop.ist[tk.I.flags] & F_STEPPED == 0  # not stepped once faulted
 
 
 def test_run_ends_done_after_its_duration(tmp_path):
     loop, dev = _armed(tmp_path, duration=0.02)  # 10 ticks at 500 Hz
     for _ in range(9):
         dev.step(dev.frame([0.0, 0.0]))
-        assert loop.ist[tk.I_FAULT] == 0
+        assert loop.ist[tk.I.fault] == 0
     cmd = dev.step(dev.frame([0.0, 0.0]))
-    assert loop.ist[tk.I_FAULT] == tk.FAULT_DONE and cmd.flags == 0
+    assert loop.ist[tk.I.fault] == tk.FAULT_DONE and cmd.flags == 0
 
 
 def test_commands_are_the_controller_sample_clipped_and_rate_limited(tmp_path):
@@ -158,17 +158,18 @@ def test_commands_are_the_controller_sample_clipped_and_rate_limited(tmp_path):
     u, u_sat, ym, e, nxt, saved = (np.zeros(k) for k in (m, m, m, m, n, 2 * m))
     refbuf = np.zeros(3 * n if loop.reads_ref else 0)
     rng = np.random.default_rng(3)
+    law = Law(params=ref.params, state=state, limits=ref.limits, anti_windup=ref.anti_windup)
+    model = RefModel(A=ref.Am, B=ref.Bm, C=ref.C, Ad=ref.Ad, Bd=ref.Bd)
+    out = SampleBuffers(xm=xm, ref=refbuf, u=u, u_app=u_sat, ym=ym, e=e, nxt=nxt, saved=saved)
     # the first armed sample was taken at arming with y = 0
-    flight_sample(ref.tag, ref.params, state, 0.0, ref.dt, np.zeros(m), xm, ref.um[0], ref.um[0], ref.Am,
-                  ref.Bm, ref.C, ref.Ad, ref.Bd, refbuf, refbuf, ref.limits, ref.anti_windup, u, u_sat, ym, e,
-                  nxt, saved)  # fmt: skip
+    first = SampleInputs(t=0.0, dt=ref.dt, y=np.zeros(m), um=ref.um[0], um_prev=ref.um[0], xv=refbuf)
+    flight_sample(ref.tag, law, model, first, out)
     u_prev = np.clip(u_sat, -ref.rate_dt, ref.rate_dt)
     for k in range(1, 200):
         y = np.float32(rng.normal(0.0, 5.0, m)).astype(float)
         cmd = dev.step(dev.frame(list(y)))
-        flight_sample(ref.tag, ref.params, state, k * ref.dt, ref.dt, y, xm, ref.um[k], ref.um[k - 1], ref.Am,
-                      ref.Bm, ref.C, ref.Ad, ref.Bd, refbuf, refbuf, ref.limits, ref.anti_windup, u, u_sat, ym, e,
-                      nxt, saved)  # fmt: skip
+        inputs = SampleInputs(t=k * ref.dt, dt=ref.dt, y=y, um=ref.um[k], um_prev=ref.um[k - 1], xv=refbuf)
+        flight_sample(ref.tag, law, model, inputs, out)
         u_prev = np.clip(u_sat, u_prev - ref.rate_dt, u_prev + ref.rate_dt)
         np.testing.assert_allclose(loop.u_cmd, u, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(loop.u_out, u_prev, rtol=1e-12, atol=1e-12)
@@ -180,17 +181,17 @@ def test_commands_are_the_controller_sample_clipped_and_rate_limited(tmp_path):
 def test_catch_up_steps_hold_the_measurement_and_log_their_rows(tmp_path):
     loop, dev = _armed(tmp_path)
     k0 = loop.k_ctrl
-    loop.ist[tk.I_TICK] = dev.tick + 2
+    loop.ist[tk.I.tick] = dev.tick + 2
     loop._tick(tk.READ, dev.frame([1.0, 2.0]))
-    assert loop.ist[tk.I_FLAGS] == F_NEW and loop.k_ctrl == k0
+    assert loop.ist[tk.I.flags] == F_NEW and loop.k_ctrl == k0
     rows = []
     for _ in range(2):
         loop._tick(tk.CATCHUP)
         rows.append(loop.row.copy())
     loop._tick(tk.WRITE)
-    assert loop.k_ctrl == k0 + 3 and loop.ist[tk.I_FLAGS] == F_NEW | F_STEPPED
-    nb = tk.NB
+    assert loop.k_ctrl == k0 + 3 and loop.ist[tk.I.flags] == F_NEW | F_STEPPED
+    col = loop.col
     for j, r in enumerate(rows):
-        assert r[5] == F_STEPPED | F_CATCHUP and list(r[nb : nb + 2]) == [1.0, 2.0]
-        assert r[6] == (k0 + j) * loop.dt  # controller time of each step
-    assert loop.row[5] == F_NEW | F_STEPPED and loop.row[6] == (k0 + 2) * loop.dt
+        assert r[col.flags] == F_STEPPED | F_CATCHUP and list(r[col.y : col.y + 2]) == [1.0, 2.0]
+        assert r[col.t_ctrl] == (k0 + j) * loop.dt  # controller time of each step
+    assert loop.row[col.flags] == F_NEW | F_STEPPED and loop.row[col.t_ctrl] == (k0 + 2) * loop.dt

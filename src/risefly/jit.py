@@ -18,6 +18,8 @@ processes); risefly's other compiled modules take ``njit`` from here so that it 
 
 from __future__ import annotations
 
+from typing import Any
+
 from numba import njit
 
 from risefly.cachelock import install
@@ -41,3 +43,16 @@ lane = njit(cache=True, nogil=True, error_model="numpy", inline="always", fastma
 #: Box-Muller, the emulator's plant step): an inlined helper and an entry point.
 exact_helper = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 exact_loop = njit(cache=True, nogil=True, error_model="numpy")
+
+
+def specialisation(dispatcher: Any, *args: Any) -> Any:
+    """The compiled ``dispatcher`` for the types of ``args``, compiled or loaded from the cache now.
+
+    For an entry point called from Python once per tick with the same arrays (the rig loop's tick):
+    a call of it skips numba's type dispatch, which types every NamedTuple argument in Python, on
+    every call (0.7 us a NamedTuple of four arrays, measured with numba 0.68; a flat array argument
+    is typed in C). Its arguments must keep the types of ``args``: it does not check them.
+    """
+    from numba import typeof
+
+    return dispatcher.compile(tuple(typeof(a) for a in args))

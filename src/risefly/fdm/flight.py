@@ -221,7 +221,7 @@ def fly(
 
 
 def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="numba") -> Flight:
-    from risefly.fdm.sample import anti_windup_fields, flight_sample
+    from risefly.fdm.sample import Law, RefModel, SampleBuffers, SampleInputs, anti_windup_fields, flight_sample
 
     dt = jsb.dt
     n, m = linear.n, linear.m
@@ -245,7 +245,10 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="n
     props = state_properties()
     x_trim = np.array([jsb.fdm[p] * s for p, s in props])
     xv = np.zeros(n)
-    u, u_app, ym, e, scratch, saved = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(2 * m)
+    u, u_app, ym, e = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m)
+    law = Law(params=params, state=state, limits=limits, anti_windup=anti_windup)
+    model = RefModel(A=Am, B=Bm, C=C, Ad=Ad, Bd=Bd)
+    out = SampleBuffers(xm=xm, ref=ref, u=u, u_app=u_app, ym=ym, e=e, nxt=np.zeros(n), saved=np.zeros(2 * m))
     rows = {k: np.full((N, w), np.nan) for k, w in (("y", m), ("y_m", m), ("u", m), ("u_cmd", m), ("x_m", n), ("x", n))}
     observed: dict[str, list[float]] = {}
     status, failure = "ok", ""
@@ -265,10 +268,9 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="n
         if c_sample is not None:
             c_sample.sample(y, um[k], limits, xm, ym, u, u_app)
         else:
-            flight_sample(
-                tag, params, state, t, dt, y, xm, um[k], um[k - 1] if k else um[0], Am, Bm, C, Ad, Bd,
-                ref, xv if reads_ref else ref, limits, anti_windup, u, u_app, ym, e, scratch, saved,
-            )  # fmt: skip
+            inputs = SampleInputs(t=t, dt=dt, y=y, um=um[k], um_prev=um[k - 1] if k else um[0],
+                                  xv=xv if reads_ref else ref)  # fmt: skip
+            flight_sample(tag, law, model, inputs, out)
         ctrl_s += time.perf_counter() - c0
         rows["y"][k], rows["y_m"][k], rows["u"][k], rows["u_cmd"][k], rows["x"][k] = y, ym, u_app, u, xv
         for key, val in jsb.observe().items():

@@ -19,13 +19,17 @@ of 0.31 and a 6.7 m/s airspeed overshoot).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from risefly.controllers.dispatch import controller_step
 from risefly.engine.kernel import _row, _row_at  # the engine's row products, inlined here too
 from risefly.jit import loop
+
+#: where :func:`anti_windup_fields` puts the offset of each field it finds, and how many there are
+AW_D, AW_INT_E, AW_PI = 0, 1, 2
+AW_FIELDS = 3
 
 
 def anti_windup_fields(ctrl: Any) -> np.ndarray:
@@ -35,49 +39,69 @@ def anti_windup_fields(ctrl: Any) -> np.ndarray:
     if "D" not in names_p or not {"int_e", "Pi"} <= names_s:
         return np.zeros(0, dtype=np.int64)
     dims = ctrl.dims()
-    return np.array(
-        [
-            ctrl.param_layout.offset("D", dims),
-            ctrl.state_layout.offset("int_e", dims),
-            ctrl.state_layout.offset("Pi", dims),
-        ],
-        dtype=np.int64,
-    )
+    out = np.zeros(AW_FIELDS, dtype=np.int64)
+    out[AW_D] = ctrl.param_layout.offset("D", dims)
+    out[AW_INT_E] = ctrl.state_layout.offset("int_e", dims)
+    out[AW_PI] = ctrl.state_layout.offset("Pi", dims)
+    return out
+
+
+class Law(NamedTuple):
+    """The controller of a flight sample (its tag is passed apart: only its numba type matters)."""
+
+    params: np.ndarray  #: parameter vector (``Controller.params``)
+    state: np.ndarray  #: state vector, advanced in place
+    limits: np.ndarray  #: actuator range: the applied command is clipped to [-limits, limits]
+    anti_windup: np.ndarray  #: :func:`anti_windup_fields`' offsets (empty: no anti-windup)
+
+
+class RefModel(NamedTuple):
+    """The reference model (3.1) as a flight sample steps it."""
+
+    A: np.ndarray  #: A_m
+    B: np.ndarray  #: B_m
+    C: np.ndarray  #: the plant's output matrix: y_m = C x_m
+    Ad: np.ndarray  #: exact ZOH step of (A_m, B_m) over dt (:func:`risefly.zoh.zoh`)
+    Bd: np.ndarray
+
+
+class SampleInputs(NamedTuple):
+    """What one sample reads."""
+
+    t: float  #: controller time [s]
+    dt: float  #: sample period [s]
+    y: np.ndarray  #: measurement
+    um: np.ndarray  #: reference input u_m(t)
+    um_prev: np.ndarray  #: u_m(t - dt) (u_m(0) at t = 0), for x_m''
+    xv: np.ndarray  #: plant state deviation (read by the LQR oracle only; any array otherwise)
+
+
+class SampleBuffers(NamedTuple):
+    """What one sample writes: the reference model's state and signals, the outputs, scratch."""
+
+    xm: np.ndarray  #: reference model state, advanced to t + dt
+    ref: np.ndarray  #: [x_m, x_m', x_m''] (3 n) for the controllers that read them, else empty
+    u: np.ndarray  #: the controller's command
+    u_app: np.ndarray  #: the command applied (clipped to the limits)
+    ym: np.ndarray  #: y_m = C x_m
+    e: np.ndarray  #: y - y_m
+    nxt: np.ndarray  #: scratch of n
+    saved: np.ndarray  #: scratch of 2 m (anti-windup)
 
 
 @loop
-def flight_sample(
-    tag,
-    params,
-    state,
-    t,
-    dt,
-    y,
-    xm,
-    um_k,
-    um_prev,
-    Am,
-    Bm,
-    C,
-    Ad,
-    Bd,
-    ref,
-    xv,
-    limits,
-    anti_windup,
-    u,
-    u_app,
-    ym,
-    e,
-    nxt,
-    saved,
-):
+def flight_sample(tag, law, model, inputs, out):
     """One sample, allocation-free.
 
-    Fills ``ym``, ``e``, ``u`` (command) and ``u_app`` (applied), advances ``xm`` to t + dt (``nxt``
-    is scratch) and the controller ``state``. ``anti_windup`` is :func:`anti_windup_fields`'s
-    offsets (empty: none); ``saved`` is scratch of 2 m.
+    ``law`` is a :class:`Law`, ``model`` a :class:`RefModel`, ``inputs`` :class:`SampleInputs` and
+    ``out`` :class:`SampleBuffers`. Fills ``out.ym``, ``out.e``, ``out.u`` (command) and
+    ``out.u_app`` (applied), advances ``out.xm`` to t + dt and the controller's state.
     """
+    params, state, limits, anti_windup = law.params, law.state, law.limits, law.anti_windup
+    Am, Bm, C, Ad, Bd = model.A, model.B, model.C, model.Ad, model.Bd
+    t, dt, y, um_k, um_prev, xv = inputs.t, inputs.dt, inputs.y, inputs.um, inputs.um_prev, inputs.xv
+    xm, ref, u, u_app, ym, e = out.xm, out.ref, out.u, out.u_app, out.ym, out.e
+    nxt, saved = out.nxt, out.saved
     m = y.shape[0]
     n = xm.shape[0]
     q = um_k.shape[0]
@@ -93,9 +117,9 @@ def flight_sample(
             for j in range(q):
                 acc += Bm[i, j] * (um_k[j] - um_prev[j]) / dt
             ref[2 * n + i] = acc
-    aw = anti_windup.shape[0] == 3
+    aw = anti_windup.shape[0] == AW_FIELDS
     if aw:
-        oi, op = anti_windup[1], anti_windup[2]
+        oi, op = anti_windup[AW_INT_E], anti_windup[AW_PI]
         for i in range(m):
             saved[i] = state[oi + i]
             saved[m + i] = state[op + i]
@@ -103,7 +127,7 @@ def flight_sample(
     for i in range(m):
         u_app[i] = min(max(u[i], -limits[i]), limits[i])
     if aw:
-        od = anti_windup[0]
+        od = anti_windup[AW_D]
         for i in range(m):
             if u_app[i] != u[i] and -params[od + i] * e[i] * u[i] > 0.0:
                 state[oi + i] = saved[i]

@@ -2,8 +2,10 @@
 
 File layout: the 8 bytes ``RFRIGLG1``, a u32 header length, a JSON header (scenario data,
 controller, rate, channel names, column names), then records of ``8 * width`` bytes (float64,
-little-endian) appended in tick order. There is no footer and nothing is ever rewritten, so a
-kill at any moment leaves a file whose whole records read back: a torn last record is dropped.
+little-endian) appended in tick order; a record's columns are declared by the layout
+:data:`risefly.rig.tick.ROW` (the compiled tick fills it) and named in the header. There is no
+footer and nothing is ever rewritten, so a kill at any moment leaves a file whose whole records
+read back: a torn last record is dropped.
 
 The loop writes each record into an in-memory ring; :class:`LogWriter`'s thread appends the new
 records to the file, then ``fsync``s, every ``flush_s`` (50 ms by default, at most 100 ms apart),
@@ -26,34 +28,10 @@ import numpy as np
 from risefly.errors import InputError
 
 MAGIC = b"RFRIGLG1"
-#: scalar columns of a record (y, y_m, u, u_cmd follow, one column per plant output / input)
-BASE_COLUMNS = (
-    "t_host_ns",  # CLOCK_MONOTONIC at the tick's wake-up [ns] (the same clock as other processes')
-    "t_dev_us",  # device timestamp of the frame used (unwrapped), -1 if none yet
-    "seq",  # sequence number of that frame
-    "tick",  # tick index since the start (skipped ticks included)
-    "state",  # 0 DISARMED, 1 ARMED, 2 FAULT/stopping
-    "flags",  # bit 0 controller stepped, bit 1 catch-up step of a skipped tick, bit 2 new frame this tick
-    "t_ctrl",  # controller time [s] (0 at arming)
-    "missed",  # late ticks skipped so far
-    "bad",  # bad frames so far
-    "lost",  # lost frames so far
-    "latency_ns",  # read -> write of this tick
-    "period_err_ns",  # wake-up minus deadline
-)
+#: the ``state`` column's values, by number
 STATES = ("DISARMED", "ARMED", "FAULT")
+#: bits of the ``flags`` column
 F_STEPPED, F_CATCHUP, F_NEW = 1, 2, 4
-
-
-def columns(outputs: tuple[str, ...], inputs: tuple[str, ...]) -> tuple[str, ...]:
-    """All column names of a log for these plant outputs and inputs."""
-    return (
-        BASE_COLUMNS
-        + tuple(f"y.{n}" for n in outputs)
-        + tuple(f"y_m.{n}" for n in outputs)
-        + tuple(f"u.{n}" for n in inputs)
-        + tuple(f"u_cmd.{n}" for n in inputs)
-    )
 
 
 class LogWriter:

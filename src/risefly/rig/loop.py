@@ -43,10 +43,12 @@ from typing import Any
 import numpy as np
 
 from risefly.errors import InputError
+from risefly.fdm.sample import Law, RefModel
+from risefly.jit import specialisation
 from risefly.rig import protocol as proto
 from risefly.rig import tick as tk
 from risefly.rig.config import RigConfig
-from risefly.rig.log import F_NEW, LogWriter, columns
+from risefly.rig.log import F_NEW, STATES, LogWriter
 from risefly.rig.transport import Link
 from risefly.zoh import zoh
 
@@ -168,7 +170,7 @@ class RigLoop:
         self.m_high = [c.high for c in meas]
         self._cfg = {
             "dt": self.dt, "m_scale": [c.scale for c in meas], "m_off": [c.offset for c in meas],
-            "m_low": self.m_low, "m_high": self.m_high, "limits": self.limits, "rate_dt": self.rate_dt,
+            "m_low": self.m_low, "m_high": self.m_high, "rate_dt": self.rate_dt,
             "safe": self.safe_plant, "c_off": [c.offset for c in rig.commands],
             "c_scale": [c.scale for c in rig.commands],
         }  # fmt: skip
@@ -185,9 +187,10 @@ class RigLoop:
             "input_units": list(plant.input_units),
             "lockstep": lockstep,
             "backend": backend,
-            "columns": list(columns(plant.outputs, plant.inputs)),
+            "columns": list(tk.log_columns(plant.outputs, plant.inputs)),
         }
         self.width = len(self.header["columns"])
+        self.col = tk.starts(tk.ROW, {"m": plant.m, "mu": ctrl.m})  # where each log column starts
         self.log = LogWriter(log_path, self.header, self.width) if log_path else None
         self._stop_signal: str | None = None
         self.c_sample = None
@@ -202,55 +205,58 @@ class RigLoop:
         rig, plant, ref = self.rig, self.scen.plant, self.reference
         n_meas = len(rig.measurements)
         ints = {
-            tk.I_DONE_TICK: int(round(duration / self.dt)),
-            tk.I_ARM_AFTER: rig.arm_after,
-            tk.I_SILENT_TICKS: rig.silent_ticks,
-            tk.I_MAX_BAD: rig.max_bad_frames,
-            tk.I_FSIZE: proto.frame_size(n_meas),
-            tk.I_CMD_SEQ: 1,  # 0 is the hello frame's: a repeated 0 is a duplicate to the device
-            tk.I_SEQ: -1,  # no frame used yet (the log's seq and t_dev_us columns)
-            tk.I_T_DEV: -1,
+            "done_tick": int(round(duration / self.dt)),
+            "arm_after": rig.arm_after,
+            "silent_ticks": rig.silent_ticks,
+            "max_bad": rig.max_bad_frames,
+            "fsize": proto.frame_size(n_meas),
+            "cmd_seq": 1,  # 0 is the hello frame's: a repeated 0 is a duplicate to the device
+            "seq": -1,  # no frame used yet (the log's seq and t_dev_us columns)
+            "t_dev": -1,
         }
-        n_ref = 3 * ref.n if self.reads_ref else 0
-        self.arrays = tk.TickArrays(plant.m, self.ctrl.m, len(rig.commands), ref.n, n_ref, self._cfg, ints,
-                                    self.meas_pos, self.cmd_pos, self.anti_windup, self.width)  # fmt: skip
+        dims = {"m": plant.m, "mu": self.ctrl.m, "nc": len(rig.commands), "n": ref.n,
+                "nref": 3 * ref.n if self.reads_ref else 0, "width": self.width}  # fmt: skip
+        self.arrays = tk.TickArrays(dims, self._cfg, ints, self.meas_pos, self.cmd_pos)
         self.ist = self.arrays.ist
         v = self.arrays.views
-        self.y, self.u_out, self.u_cmd, self.u_sat, self.ym = v["y"], v["u_out"], v["u_cmd"], v["u_sat"], v["ym"]
-        self.row = v["row"]
-        v["wire_u"][:] = self.safe_raw
-        v["u_out"][:] = self.safe_plant
-        v["u_prev"][:] = self.safe_plant
+        self.y, self.u_out, self.u_cmd, self.u_sat, self.ym = v.y, v.u_out, v.u_cmd, v.u_sat, v.ym
+        self.row = v.row
+        v.wire_u[:] = self.safe_raw
+        v.u_out[:] = self.safe_plant
+        v.u_prev[:] = self.safe_plant
         self.dec = proto.Decoder(kind=proto.MEASUREMENT, n_values=n_meas)
-        self.meta, self.vals = np.zeros((1, 5), dtype=np.int64), np.zeros((1, proto.MAX_VALUES))
-        self.wire = np.zeros(proto.frame_size(len(rig.commands)), dtype=np.uint8)
+        self.meta, self.vals = np.zeros((1, proto.M_SIZE), dtype=np.int64), np.zeros((1, proto.MAX_VALUES))
+        self.wire = self.arrays.wire
+        self._decoding = tk.Decoding(buf=self.dec.buffer, state=self.dec.state, meta=self.meta, vals=self.vals)
         self._reset_controller(duration + 1.0)
 
     def _reset_controller(self, horizon_s: float) -> None:
         self.state = self.ctrl.initial_state()
         v = self.arrays.views
-        v["xm"][:] = self.reference.x_m0
-        v["ref"][:] = 0.0
+        v.xm[:] = self.reference.x_m0
+        v.ref[:] = 0.0
         steps = int(math.ceil(horizon_s / self.dt)) + 2
         self.um = np.ascontiguousarray(self.reference.sample_inputs(np.arange(steps) * self.dt))
-        self.ist[tk.I_K_CTRL] = 0
+        self.ist[tk.I.k_ctrl] = 0
+        law = Law(params=self.params, state=self.state, limits=self.limits, anti_windup=self.anti_windup)
+        model = RefModel(A=self.Am, B=self.Bm, C=self.C, Ad=self.Ad, Bd=self.Bd)
+        # the tick's arguments, but for the bytes read: the same arrays for the whole run
+        self._tick_args = (self._decoding, self.arrays.registers, law, model, self.um)
+        self._rig_tick = specialisation(tk.rig_tick, self.tag, b"", *self._tick_args)
         if self.c_sample is not None:
             self.c_sample.reset()
-            self._c_at = self.c_sample.bind(self.y, self.limits, v["xm"], self.ym, self.u_cmd, self.u_sat)
+            self._c_at = self.c_sample.bind(self.y, self.limits, v.xm, self.ym, self.u_cmd, self.u_sat)
             self._um_at, self._um_stride = self.um.ctypes.data, self.um.strides[0]
 
     @property
     def k_ctrl(self) -> int:
         """Controller samples taken since arming (the next one is at t = k_ctrl dt)."""
-        return int(self.ist[tk.I_K_CTRL])
+        return int(self.ist[tk.I.k_ctrl])
 
     def _tick(self, mode: int, data: bytes = b"") -> None:
         """One call of the compiled tick in ``mode`` (:mod:`risefly.rig.tick`)."""
-        self.ist[tk.I_MODE] = mode
-        d = self.dec
-        a = self.arrays
-        tk.rig_tick(self.tag, data, d.buffer, d.state, self.meta, self.vals, self.ist, a.cfg, a.work, self.wire,
-                    self.params, self.state, self.um, self.Am, self.Bm, self.C, self.Ad, self.Bd)  # fmt: skip
+        self.ist[tk.I.mode] = mode
+        self._rig_tick(self.tag, data if type(data) is bytes else bytes(data), *self._tick_args)
 
     def _c_sample(self) -> None:
         """The exported C's sample at t = k dt on y (fills u_cmd, u_sat, y_m, advances x_m)."""
@@ -301,11 +307,11 @@ class RigLoop:
         # wait for the device's stream, then align the ticks to it
         t_start = time.perf_counter_ns()
         hello = proto.encode(proto.COMMAND, 0, 0, self.safe_raw, 0)
-        while not ist[tk.I_PENDING]:
+        while not ist[tk.I.pending]:
             self.link.write(hello)  # a UDP device learns the host's address from it
             if self.link.wait(0.1):
                 count = dec.feed_newest(self.link.read(), self.meta, self.vals)
-                ist[tk.I_PENDING] = count > 0  # the newest frame waits in meta/vals for the first tick
+                ist[tk.I.pending] = count > 0  # the newest frame waits in meta/vals for the first tick
             if self._stop_signal or time.perf_counter_ns() - t_start > 3e9:
                 gc.enable()
                 gc.unfreeze()
@@ -315,7 +321,7 @@ class RigLoop:
                 return RunResult(1, f"{why} from {self.link.description} (device running? right baud and channels?)")
         t0 = time.perf_counter_ns()
         deadline = t0 + int(rig.align * period) if not self.lockstep else t0
-        ist[tk.I_GARBAGE_MARK] = dec.state[proto.D_GARBAGE]
+        ist[tk.I.garbage_mark] = dec.state[proto.D_GARBAGE]
         try:
             while True:
                 # ---- wait for the deadline: sleep, then spin
@@ -328,8 +334,8 @@ class RigLoop:
                     wake = time.perf_counter_ns()
                     late = (wake - deadline) // period
                 else:  # lockstep: answer each frame as it comes
-                    if not ist[tk.I_PENDING] and not self.link.wait(max(rig.silent_ticks * self.dt, 1.0)):
-                        ist[tk.I_SILENT] = rig.silent_ticks - 1
+                    if not ist[tk.I.pending] and not self.link.wait(max(rig.silent_ticks * self.dt, 1.0)):
+                        ist[tk.I.silent] = rig.silent_ticks - 1
                     wake = time.perf_counter_ns()
                     late = 0
                     deadline = wake
@@ -337,55 +343,55 @@ class RigLoop:
                     missed += late
                     deadline += late * period
                     tick += late
-                ist[tk.I_TICK], ist[tk.I_WAKE_NS], ist[tk.I_T_US] = tick, wake, (wake - t0) // 1000
-                ist[tk.I_MISSED], ist[tk.I_PERR] = missed, 0 if self.lockstep else wake - deadline
+                ist[tk.I.tick], ist[tk.I.wake_ns], ist[tk.I.t_us] = tick, wake, (wake - t0) // 1000
+                ist[tk.I.missed], ist[tk.I.perr] = missed, 0 if self.lockstep else wake - deadline
                 # ---- read
-                ist[tk.I_PRE_LINK] = 0
+                ist[tk.I.pre_link] = 0
                 try:
                     data = self.link.read()
                 except ConnectionError as exc:
                     data, link_error = b"", f"link lost: {exc}"
-                    ist[tk.I_PRE_LINK] = tk.FAULT_LINK
+                    ist[tk.I.pre_link] = tk.FAULT_LINK
                 t_read = time.perf_counter_ns()
                 # faults the host sees itself, latched after the frame's own checks
                 if missed > rig.max_missed_ticks:
-                    ist[tk.I_PRE_HOST] = tk.FAULT_OVERRUN
+                    ist[tk.I.pre_host] = tk.FAULT_OVERRUN
                 elif self._stop_signal:
-                    ist[tk.I_PRE_HOST] = tk.FAULT_SIGNAL
+                    ist[tk.I.pre_host] = tk.FAULT_SIGNAL
                 elif self.log is not None and self.log.error:
-                    ist[tk.I_PRE_HOST] = tk.FAULT_LOG
+                    ist[tk.I.pre_host] = tk.FAULT_LOG
                 else:
-                    ist[tk.I_PRE_HOST] = 0
+                    ist[tk.I.pre_host] = 0
                 # ---- decode, check, arm, update, encode: one compiled call
                 if late <= 0 and c_sample is None:
                     self._tick(tk.READ | tk.WRITE, data)
-                    fault = ist[tk.I_FAULT]
+                    fault = ist[tk.I.fault]
                 else:
                     self._tick(tk.READ, data)
-                    fault = ist[tk.I_FAULT]
-                    if late > 0 and ist[tk.I_STATE] == tk.ARMED and not ist[tk.I_ARMED_NOW]:
+                    fault = ist[tk.I.fault]
+                    if late > 0 and ist[tk.I.state] == tk.ARMED and not ist[tk.I.armed_now]:
                         for _ in range(late):  # skipped ticks: hold the last measurement
                             self._step_controller(self.y)
                             self._append(row, 0)
-                    if c_sample is not None and ist[tk.I_STATE] == tk.ARMED:
+                    if c_sample is not None and ist[tk.I.state] == tk.ARMED:
                         self._c_sample()
                         self._tick(tk.WRITE | tk.EXTERNAL)
                     else:
                         self._tick(tk.WRITE)
-                    fault = fault or ist[tk.I_FAULT]
+                    fault = fault or ist[tk.I.fault]
                 # ---- write
                 try:
                     self.link.write(wire)
                 except ConnectionError as exc:
-                    if ist[tk.I_STATE] != tk.FAULT:
-                        ist[tk.I_STATE] = row[4] = tk.FAULT
+                    if ist[tk.I.state] != tk.FAULT:
+                        ist[tk.I.state] = row[self.col.state] = tk.FAULT
                         fault, link_error = tk.FAULT_LINK, f"link lost: {exc}"
                 t_write = time.perf_counter_ns()
                 latency = t_write - t_read
                 if fault:
                     reason, code = self._reason(fault, link_error), 0 if fault == tk.FAULT_DONE else 1
                     stop_at = wake + hold
-                if ist[tk.I_FLAGS] & F_NEW and len(lat) < 1 << 22:
+                if ist[tk.I.flags] & F_NEW and len(lat) < 1 << 22:
                     lat.append(latency)
                 if not self.lockstep and len(perr) < 1 << 22:
                     perr.append(wake - deadline)
@@ -393,7 +399,7 @@ class RigLoop:
                 # ---- status, stop
                 if self.status and wake - last_status > 5e8:
                     last_status = wake
-                    self._status_line(int(ist[tk.I_STATE]), tick, lat, missed, dec, t0, wake)
+                    self._status_line(int(ist[tk.I.state]), tick, lat, missed, dec, t0, wake)
                 if stop_at is not None and wake >= stop_at:
                     break
                 tick += 1
@@ -415,25 +421,25 @@ class RigLoop:
         """The one-line message of a fault latched by the tick (formatted after the write)."""
         ist, rig = self.ist, self.rig
         if fault == tk.FAULT_RANGE:
-            i = int(ist[tk.I_BAD_I])
+            i = int(ist[tk.I.bad_i])
             plant = self.scen.plant
             return (
                 f"measurement {plant.outputs[i]} = {self.y[i]:g} {plant.output_units[i]} outside its range "
-                f"[{self.m_low[i]:g}, {self.m_high[i]:g}] (seq {ist[tk.I_SEQ]})"
+                f"[{self.m_low[i]:g}, {self.m_high[i]:g}] (seq {ist[tk.I.seq]})"
             )
         if fault == tk.FAULT_WATCHDOG:
             return "the device's watchdog fired (commands arrived too late): outputs at safe"
         if fault == tk.FAULT_BAD_RUN:
-            return f"{ist[tk.I_BAD_RUN]} bad frames in a row (bad CRC, bad header or garbage) from the device"
+            return f"{ist[tk.I.bad_run]} bad frames in a row (bad CRC, bad header or garbage) from the device"
         if fault == tk.FAULT_SILENT:
-            silent = int(ist[tk.I_SILENT])
+            silent = int(ist[tk.I.silent])
             return f"no valid frame for {silent} periods ({silent * self.dt * 1e3:.1f} ms): link silent"
         if fault == tk.FAULT_NONFINITE:
-            return f"controller output non-finite at t = {(ist[tk.I_TICK] - ist[tk.I_ARM_TICK]) * self.dt:.3f} s"
+            return f"controller output non-finite at t = {(ist[tk.I.tick] - ist[tk.I.arm_tick]) * self.dt:.3f} s"
         if fault == tk.FAULT_DONE:
             return "done"
         if fault == tk.FAULT_OVERRUN:
-            return f"overrun budget spent: {ist[tk.I_MISSED]} ticks missed (max_missed_ticks = {rig.max_missed_ticks})"
+            return f"overrun budget spent: {ist[tk.I.missed]} ticks missed (max_missed_ticks = {rig.max_missed_ticks})"
         if fault == tk.FAULT_SIGNAL:
             return f"stopped by {self._stop_signal}"
         if fault == tk.FAULT_LOG:
@@ -445,7 +451,7 @@ class RigLoop:
         lw = self.log
         if lw is None:
             return
-        row[10] = latency
+        row[self.col.latency_ns] = latency
         lw.ring[lw.head % lw.capacity] = row
         lw.head += 1
 
@@ -453,7 +459,7 @@ class RigLoop:
         el = (now - t0) * 1e-9
         p99 = np.percentile(lat[-2000:], 99) * 1e-3 if lat else math.nan
         line = (
-            f"rig: {('DISARMED', 'ARMED', 'FAULT')[state]:8s} t={el:7.2f}s rate={tick / max(el, 1e-9):7.1f}Hz "
+            f"rig: {STATES[state]:8s} t={el:7.2f}s rate={tick / max(el, 1e-9):7.1f}Hz "
             f"p99 read->write={p99:6.1f}us missed={missed} bad={dec.stats.bad} lost={dec.stats.lost}"
         )
         sys.stderr.write(("\r" + line) if sys.stderr.isatty() else line + "\n")

@@ -230,6 +230,7 @@ class LinkStats:
 D_SIZE = 16
 #: Columns of a decoded frame's row in ``meta`` (its values go to the same row of ``vals``).
 M_KIND, M_FLAGS, M_SEQ, M_T_US, M_N = range(5)
+M_SIZE = 5
 
 
 @kernel
@@ -370,7 +371,7 @@ class Decoder:
         self.state[D_WINDOW] = restart_window
         # whole frames leave at once; what stays is less than one frame, so room never runs out
         self.buffer = np.zeros(4 * frame_size(MAX_VALUES) + 65536, dtype=np.uint8)
-        self._meta = np.zeros((self._ROWS, 5), dtype=np.int64)
+        self._meta = np.zeros((self._ROWS, M_SIZE), dtype=np.int64)
         self._vals = np.zeros((self._ROWS, MAX_VALUES))
 
     @property

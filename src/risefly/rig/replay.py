@@ -18,27 +18,33 @@ import numpy as np
 
 from risefly.errors import InputError
 from risefly.rig.log import F_CATCHUP, F_STEPPED, read_log
+from risefly.rig.tick import ARMED, ROW, starts
 
 
-def _armed_rows(data: np.ndarray) -> np.ndarray:
-    flags = data[:, 5].astype(int)
-    return (flags & F_STEPPED).astype(bool) & ~(flags & F_CATCHUP).astype(bool) & (data[:, 4] == 1)
+def _columns(header: dict[str, Any]) -> tuple[Any, dict[str, slice]]:
+    """Where each field of the log's record (:data:`risefly.rig.tick.ROW`) starts, and lies."""
+    dims = {"m": len(header["outputs"]), "mu": len(header["inputs"])}
+    return starts(ROW, dims), ROW.slices(dims)
+
+
+def _armed_rows(header: dict[str, Any], data: np.ndarray) -> np.ndarray:
+    at, _ = _columns(header)
+    flags = data[:, at.flags].astype(int)
+    return (flags & F_STEPPED).astype(bool) & ~(flags & F_CATCHUP).astype(bool) & (data[:, at.state] == ARMED)
 
 
 def log_record(header: dict[str, Any], data: np.ndarray) -> Any:
     """The ARMED ticks of a log as a :class:`~risefly.record.SimulationRecord` (for metrics and plots)."""
     from risefly.record import SimulationRecord
 
-    rows = data[_armed_rows(data)]
+    rows = data[_armed_rows(header, data)]
     if rows.shape[0] == 0:
         raise InputError("the log has no ARMED ticks: nothing to measure")
-    m, mi = len(header["outputs"]), len(header["inputs"])
-    iy = 12
-    y, ym = rows[:, iy : iy + m], rows[:, iy + m : iy + 2 * m]
-    u, uc = rows[:, iy + 2 * m : iy + 2 * m + mi], rows[:, iy + 2 * m + mi : iy + 2 * m + 2 * mi]
+    at, sl = _columns(header)
+    y, ym, u, uc = (rows[:, sl[name]] for name in ("y", "y_m", "u", "u_cmd"))
     empty = np.zeros((rows.shape[0], 0))
     return SimulationRecord(
-        t=rows[:, 6], x=empty, x_m=empty, y=y, y_m=ym, u=u, u_cmd=uc, dt=1.0 / header["rate"], states=(),
+        t=rows[:, at.t_ctrl], x=empty, x_m=empty, y=y, y_m=ym, u=u, u_cmd=uc, dt=1.0 / header["rate"], states=(),
         inputs=tuple(header["inputs"]), outputs=tuple(header["outputs"]),
         output_units=tuple(header["output_units"]), input_units=tuple(header["input_units"]),
         meta={"controller": header["controller"]},
@@ -72,28 +78,27 @@ def replay(path: str | Path) -> dict[str, Any]:
     rig = parse_rig(scen.data.get("rig"), scen.plant)
     backend = header.get("backend", "numba")  # the C run replays through the same exported C
     loop = RigLoop(scen, rig, link=None, log_path=None, backend=backend)  # type: ignore[arg-type]
-    m, mi = scen.plant.m, len(header["inputs"])
     steps_total = data.shape[0]
     loop._prepare(steps_total / header["rate"])
-    iy, iym, iu, iuc = 12, 12 + m, 12 + 2 * m, 12 + 2 * m + mi
+    at, sl = _columns(header)
     steps = mismatches = 0
     first = None
     u_prev = loop.safe_plant.copy()
     for k in range(data.shape[0]):
         row = data[k]
-        flags = int(row[5])
+        flags = int(row[at.flags])
         if flags & F_STEPPED:
-            loop._step_controller(np.ascontiguousarray(row[iy : iy + m]))
+            loop._step_controller(np.ascontiguousarray(row[sl["y"]]))
             steps += 1
-            same = np.array_equal(loop.u_cmd, row[iuc : iuc + mi]) and np.array_equal(loop.ym, row[iym : iym + m])
-            same = same and (loop.k_ctrl - 1) * loop.dt == row[6]
-            if not flags & F_CATCHUP and row[4] == 1:  # ARMED at the end of the tick: u was sent
+            same = np.array_equal(loop.u_cmd, row[sl["u_cmd"]]) and np.array_equal(loop.ym, row[sl["y_m"]])
+            same = same and (loop.k_ctrl - 1) * loop.dt == row[at.t_ctrl]
+            if not flags & F_CATCHUP and row[at.state] == ARMED:  # ARMED at the end of the tick: u was sent
                 u = np.clip(loop.u_sat, u_prev - loop.rate_dt, u_prev + loop.rate_dt)
-                same = same and np.array_equal(u, row[iu : iu + mi])
+                same = same and np.array_equal(u, row[sl["u"]])
             if not same:
                 mismatches += 1
-                first = int(row[3]) if first is None else first
-        u_prev = row[iu : iu + mi]
+                first = int(row[at.tick]) if first is None else first
+        u_prev = row[sl["u"]]
     out: dict[str, Any] = {"records": int(data.shape[0]), "steps": steps, "mismatches": mismatches}
     out["first_mismatch"] = first
     out["controller"] = header["controller"]
@@ -113,10 +118,11 @@ def plot_log(path: str | Path, out: str | Path) -> list[Path]:
     files = plot_record(rec, out, f"rig run ({header['controller']}, {header['rate']:g} Hz)")
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
-    lat = data[data[:, 10] > 0, 10] * 1e-3
+    at, _ = _columns(header)
+    lat = data[data[:, at.latency_ns] > 0, at.latency_ns] * 1e-3
     ax[0].hist(lat, bins=100, log=True)
     ax[0].set_xlabel("read -> write latency [us]")
-    ax[1].hist(np.abs(data[:, 11]) * 1e-3, bins=100, log=True)
+    ax[1].hist(np.abs(data[:, at.period_err_ns]) * 1e-3, bins=100, log=True)
     ax[1].set_xlabel("|wake-up - deadline| [us]")
     fig.tight_layout()
     p = Path(out) / "latency.png"

@@ -7,14 +7,17 @@ sleep). The decoder and the encoder are the protocol's own (:func:`risefly.rig.p
 :func:`~risefly.rig.protocol.encode_into`), the controller sample is :func:`risefly.fdm.sample.flight_sample`,
 the kernels of the simulations.
 
-The state machine's data live in three arrays that :class:`TickArrays` lays out once:
+The state machine's data live in three arrays that :class:`TickArrays` lays out once, each
+declared by a :class:`~risefly.controllers.layout.Layout` (the one place its fields are named):
 
-- ``ist`` (int64): the loop's counters and state (``I_*``), the configuration's integers and the
-  offsets of every vector in ``cfg`` and ``work``;
-- ``cfg`` (float64): the ``[rig]`` table's numbers in plant order (``C_*`` vectors);
-- ``work`` (float64): y, the commands, the reference model's state and the log row (``W_*``).
+- ``ist`` (int64, :data:`IST`): the loop's counters and state, the configuration's integers, the
+  offsets of every vector in ``cfg`` and ``work`` and the wire positions; the compiled code reads
+  field ``f`` at ``ist[I.f]``, :data:`I` being the layout's offsets as compile-time constants;
+- ``cfg`` (float64, :data:`CFG`): the ``[rig]`` table's numbers in plant order;
+- ``work`` (float64, :data:`WORK`): y, the commands, the reference model's state and the log row
+  (:data:`ROW`, the log's record).
 
-A call runs the phases in ``ist[I_MODE]``: ``READ`` (decode what arrived, check it, latch faults,
+A call runs the phases in ``ist[I.mode]``: ``READ`` (decode what arrived, check it, latch faults,
 arm), ``WRITE`` (step the controller when armed, clip, rate-limit, encode the command, fill the log
 row) or ``CATCHUP`` (one controller step holding the last measurement, for a skipped tick, and its
 log row). A normal tick is ``READ | WRITE``; a late one is ``READ``, then one ``CATCHUP`` per skipped
@@ -28,12 +31,15 @@ taken the sample with the exported C (:class:`risefly.export.binding.CFlightSamp
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from risefly.fdm.sample import flight_sample
+from risefly.controllers.layout import Field, Layout
+from risefly.fdm.sample import SampleBuffers, SampleInputs, flight_sample
 from risefly.jit import kernel, loop
-from risefly.rig.log import BASE_COLUMNS, F_CATCHUP, F_NEW, F_STEPPED
+from risefly.rig.log import F_CATCHUP, F_NEW, F_STEPPED, STATES
 from risefly.rig.protocol import (
     COMMAND,
     D_BAD_CRC,
@@ -48,32 +54,173 @@ from risefly.rig.protocol import (
     M_T_US,
     encode_into,
     feed_into,
+    frame_size,
 )
 
-DISARMED, ARMED, FAULT = 0, 1, 2
-#: phases of a call (``ist[I_MODE]``); EXTERNAL: the controller sample was taken outside (the exported
+#: states of the loop (``ist[I.state]``): their numbers in the log's ``state`` column
+DISARMED, ARMED, FAULT = (STATES.index(name) for name in ("DISARMED", "ARMED", "FAULT"))
+#: phases of a call (``ist[I.mode]``); EXTERNAL: the controller sample was taken outside (the exported
 #: C of ``--backend c`` filled u_cmd, u_sat, y_m and x_m): count it, do not step
 READ, WRITE, CATCHUP, EXTERNAL = 1, 2, 4, 8
-#: faults (``ist[I_FAULT]``: the one latched by this call); the host formats their messages
+#: faults (``ist[I.fault]``: the one latched by this call); the host formats their messages
 (FAULT_RANGE, FAULT_WATCHDOG, FAULT_BAD_RUN, FAULT_SILENT, FAULT_NONFINITE, FAULT_DONE, FAULT_LINK,
  FAULT_OVERRUN, FAULT_SIGNAL, FAULT_LOG) = range(1, 11)  # fmt: skip
 
-#: ``ist`` fields: state and counters (in and out), per-call inputs, outputs, configuration
-(I_MODE, I_STATE, I_GOOD, I_SILENT, I_GARBAGE_MARK, I_SEQ, I_T_DEV, I_CMD_SEQ, I_TICK, I_ARM_TICK,
- I_K_CTRL, I_PENDING, I_PRE_LINK, I_PRE_HOST, I_WAKE_NS, I_T_US, I_MISSED, I_PERR,
- I_FAULT, I_BAD_I, I_BAD_RUN, I_FLAGS, I_ARMED_NOW,
- I_DONE_TICK, I_ARM_AFTER, I_SILENT_TICKS, I_MAX_BAD, I_FSIZE, I_M, I_MU, I_NC, I_NAW,
- I_AW, _I_AW1, _I_AW2) = range(35)  # fmt: skip
-#: vectors of ``cfg``, in order (their offsets are ``ist[I_CFG + k]``)
-CFG_VECTORS = ("dt", "m_scale", "m_off", "m_low", "m_high", "limits", "rate_dt", "safe", "c_off", "c_scale")
-C_DT, C_M_SCALE, C_M_OFF, C_M_LOW, C_M_HIGH, C_LIMITS, C_RATE_DT, C_SAFE, C_C_OFF, C_C_SCALE = range(10)
-#: vectors of ``work``, in order (their offsets are ``ist[I_WORK + k]``)
-WORK_VECTORS = ("y", "u_out", "u_prev", "u_cmd", "u_sat", "ym", "e", "xm", "nxt", "ref", "saved", "wire_u", "row")
-W_Y, W_U_OUT, W_U_PREV, W_U_CMD, W_U_SAT, W_YM, W_E, W_XM, W_NXT, W_REF, W_SAVED, W_WIRE_U, W_ROW = range(13)
-I_CFG = _I_AW2 + 1  # offsets of the cfg vectors (one more than there are vectors)
-I_WORK = I_CFG + len(CFG_VECTORS) + 1  # offsets of the work vectors
-I_MEAS_POS = I_WORK + len(WORK_VECTORS) + 1  # then m measurement positions, then mu command positions
-NB = len(BASE_COLUMNS)  # the log row's scalar columns, then y, y_m, u, u_cmd
+#: One record of the run log (:mod:`risefly.rig.log`): scalar columns, then one column per plant
+#: output (``y``, ``y_m``: size ``m``) and per plant input (``u``, ``u_cmd``: size ``mu``).
+ROW = Layout(
+    "row",
+    (
+        Field("t_host_ns", doc="CLOCK_MONOTONIC at the tick's wake-up [ns] (the same clock as other processes')"),
+        Field("t_dev_us", doc="device timestamp of the frame used (unwrapped), -1 if none yet"),
+        Field("seq", doc="sequence number of that frame"),
+        Field("tick", doc="tick index since the start (skipped ticks included)"),
+        Field("state", doc="0 DISARMED, 1 ARMED, 2 FAULT/stopping"),
+        Field("flags", doc="bit 0 controller stepped, bit 1 catch-up step of a skipped tick, bit 2 new frame"),
+        Field("t_ctrl", doc="controller time [s] (0 at arming)"),
+        Field("missed", doc="late ticks skipped so far"),
+        Field("bad", doc="bad frames so far"),
+        Field("lost", doc="lost frames so far"),
+        Field("latency_ns", doc="read -> write of this tick (the host's to write, after the write)"),
+        Field("period_err_ns", doc="wake-up minus deadline"),
+        Field("y", "m", "measurement (plant units)"),
+        Field("y_m", "m", "reference model output (nan when the controller was not stepped)"),
+        Field("u", "mu", "command sent"),
+        Field("u_cmd", "mu", "the controller's command (the safe one while not stepped)"),
+    ),
+    mutable=True,
+)
+
+#: ``cfg``: the ``[rig]`` table's numbers, in plant order (m outputs, mu inputs; nc wire commands)
+CFG = Layout(
+    "cfg",
+    (
+        Field("dt", doc="period [s]"),
+        Field("m_scale", "m", "measurement scale (wire to plant units)"),
+        Field("m_off", "m", "measurement offset"),
+        Field("m_low", "m", "lowest valid measurement"),
+        Field("m_high", "m", "highest valid measurement"),
+        Field("rate_dt", "mu", "largest command change in one period"),
+        Field("safe", "mu", "safe command"),
+        Field("c_off", "nc", "command offset, wire order"),
+        Field("c_scale", "nc", "command scale, wire order"),
+    ),
+    mutable=False,
+)
+
+#: ``work``: what one tick computes (y, the commands, the reference model's state, the log row)
+WORK = Layout(
+    "work",
+    (
+        Field("y", "m", "measurement (plant units)"),
+        Field("u_out", "mu", "command sent (rate-limited, or safe)"),
+        Field("u_prev", "mu", "command sent last tick"),
+        Field("u_cmd", "mu", "the controller's command"),
+        Field("u_sat", "mu", "that command clipped to the actuator range"),
+        Field("ym", "m", "reference model output"),
+        Field("e", "m", "tracking error"),
+        Field("xm", "n", "reference model state"),
+        Field("nxt", "n", "scratch of the reference model step"),
+        Field("ref", "nref", "reference signals [x_m, x_m', x_m''] (0 or 3 n)"),
+        Field("saved", "2*mu", "anti-windup scratch"),
+        Field("wire_u", "nc", "command in device units, wire order"),
+        Field("row", "width", "this tick's log record (ROW)"),
+    ),
+    mutable=True,
+)
+
+#: ``ist``: state and counters (in and out), per-call inputs, outputs, configuration, the offsets
+#: of the ``cfg`` and ``work`` vectors (one more than there are vectors), the wire positions
+IST = Layout(
+    "ist",
+    (
+        Field("mode", doc="phases of this call (READ | WRITE | CATCHUP | EXTERNAL)"),
+        Field("state", doc="DISARMED, ARMED or FAULT"),
+        Field("good", doc="ticks with a fresh valid frame while disarmed"),
+        Field("silent", doc="ticks without a frame, in a row"),
+        Field("garbage_mark", doc="the decoder's garbage bytes at the last frame"),
+        Field("seq", doc="sequence number of the newest frame (-1: none yet)"),
+        Field("t_dev", doc="its device timestamp [us] (-1: none yet)"),
+        Field("cmd_seq", doc="sequence number of the next command frame"),
+        Field("tick", doc="in: tick index since the start"),
+        Field("arm_tick", doc="tick of arming"),
+        Field("k_ctrl", doc="controller samples since arming"),
+        Field("pending", doc="a frame decoded before the first tick waits in meta/vals"),
+        Field("pre_link", doc="in: the link fault the host met reading (0: none)"),
+        Field("pre_host", doc="in: the host's own fault (overrun, signal, log), latched after the frame's"),
+        Field("wake_ns", doc="in: the tick's wake-up [ns]"),
+        Field("t_us", doc="in: timestamp of the command frame [us]"),
+        Field("missed", doc="in: late ticks skipped so far"),
+        Field("perr", doc="in: wake-up minus deadline [ns]"),
+        Field("fault", doc="out: the fault latched by this call (0: none)"),
+        Field("bad_i", doc="out: the measurement out of its range"),
+        Field("bad_run", doc="out: bad frames in a row"),
+        Field("flags", doc="out: the log row's flags of this tick"),
+        Field("armed_now", doc="out: this call armed"),
+        Field("done_tick", doc="ticks from arming to the end of the run"),
+        Field("arm_after", doc="ticks with a fresh valid frame that arm"),
+        Field("silent_ticks", doc="ticks without a frame that fault"),
+        Field("max_bad", doc="bad frames in a row that fault"),
+        Field("fsize", doc="bytes of a measurement frame"),
+        Field("m", doc="plant outputs", dim=True),
+        Field("mu", doc="plant inputs", dim=True),
+        Field("cfg", str(len(CFG.fields) + 1), "offsets of the cfg vectors, in CFG's order"),
+        Field("work", str(len(WORK.fields) + 1), "offsets of the work vectors, in WORK's order"),
+        Field("pos", "m+mu", "wire position of each plant output's measurement, then of each plant input's command"),
+    ),
+    mutable=True,
+)
+
+
+def starts(layout: Layout, dims: Mapping[str, int]) -> Any:
+    """Where each field of ``layout`` starts for ``dims``: its ``index_type`` (a NamedTuple of ints)."""
+    return layout.index_type(*(s.start for s in layout.slices(dims).values()))
+
+
+def _constant_starts(layout: Layout) -> Any:
+    """:func:`starts` that no dimension moves (only the last field may be sized by one)."""
+    names = (*layout.dims, *(f.name for f in layout.fields if f.dim))
+    at0, at1 = (starts(layout, dict.fromkeys(names, k)) for k in (0, 1))
+    if at0 != at1:
+        raise ValueError(f"layout {layout.name}: a field before the last is sized by a dimension")
+    return at0
+
+
+def _ordinals(layout: Layout) -> Any:
+    """Each field's number in ``layout`` (its entry in an offsets table)."""
+    return layout.index_type(*range(len(layout.fields)))
+
+
+#: compile-time constants: where each ``ist`` field starts (``ist[I.state]``), and which entry of
+#: the offsets tables ``ist[I.cfg:]`` and ``ist[I.work:]`` each ``cfg`` and ``work`` vector is
+I = _constant_starts(IST)  # noqa: E741 (the registers' one-letter name, as the controllers' P and S)
+CV = _ordinals(CFG)
+WV = _ordinals(WORK)
+_row_at = ROW.index_function()
+
+
+def log_columns(outputs: Sequence[str], inputs: Sequence[str]) -> tuple[str, ...]:
+    """The log's column names for these plant outputs and inputs (``y.<output>``, ``u.<input>``, ...)."""
+    channels = {"1": ("",), "m": tuple(f".{n}" for n in outputs), "mu": tuple(f".{n}" for n in inputs)}
+    return tuple(f.name + c for f in ROW.fields for c in channels[f.size])
+
+
+class Decoding(NamedTuple):
+    """The decoder's arrays, as :func:`risefly.rig.protocol.feed_into` takes them."""
+
+    buf: np.ndarray  #: byte buffer (``Decoder.buffer``)
+    state: np.ndarray  #: state (``D_*`` fields, ``Decoder.state``)
+    meta: np.ndarray  #: one-row output: the newest frame's header fields (``M_*``)
+    vals: np.ndarray  #: and its values
+
+
+class Registers(NamedTuple):
+    """The tick's own arrays (:class:`TickArrays`) and the command frame it encodes."""
+
+    ist: np.ndarray  #: :data:`IST`
+    cfg: np.ndarray  #: :data:`CFG`
+    work: np.ndarray  #: :data:`WORK`
+    wire: np.ndarray  #: the command frame (bytes)
 
 
 @kernel
@@ -84,123 +231,127 @@ def _vec(a, ist, first, k):
 
 @kernel
 def _fault(ist, code):
-    if ist[I_STATE] != FAULT:
-        ist[I_STATE] = FAULT
-        ist[I_FAULT] = code
+    if ist[I.state] != FAULT:
+        ist[I.state] = FAULT
+        ist[I.fault] = code
 
 
 @kernel
 def _fill_row(row, ist, ds, work, flags, dt):
-    """The log record of this tick (latency, in column 10, is the host's to write after the write)."""
-    m, mu = ist[I_M], ist[I_MU]
-    y, u_out = _vec(work, ist, I_WORK, W_Y), _vec(work, ist, I_WORK, W_U_OUT)
-    u_cmd, ym = _vec(work, ist, I_WORK, W_U_CMD), _vec(work, ist, I_WORK, W_YM)
+    """The log record of this tick (its latency is the host's to write, after the write)."""
+    m, mu = ist[I.m], ist[I.mu]
+    y, u_out = _vec(work, ist, I.work, WV.y), _vec(work, ist, I.work, WV.u_out)
+    u_cmd, ym = _vec(work, ist, I.work, WV.u_cmd), _vec(work, ist, I.work, WV.ym)
     stepped = flags & F_STEPPED
-    row[0] = ist[I_WAKE_NS]
-    row[1] = ist[I_T_DEV]
-    row[2] = ist[I_SEQ]
-    row[3] = ist[I_TICK]
-    row[4] = ist[I_STATE]
-    row[5] = flags
-    row[6] = (ist[I_K_CTRL] - 1) * dt if stepped else math.nan
-    row[7] = ist[I_MISSED]
-    row[8] = ds[D_BAD_CRC] + ds[D_BAD_HEADER]
-    row[9] = ds[D_LOST]
-    row[10] = 0.0
-    row[11] = 0 if flags & F_CATCHUP else ist[I_PERR]
+    r = _row_at(row, m, mu)
+    row[r.t_host_ns] = ist[I.wake_ns]
+    row[r.t_dev_us] = ist[I.t_dev]
+    row[r.seq] = ist[I.seq]
+    row[r.tick] = ist[I.tick]
+    row[r.state] = ist[I.state]
+    row[r.flags] = flags
+    row[r.t_ctrl] = (ist[I.k_ctrl] - 1) * dt if stepped else math.nan
+    row[r.missed] = ist[I.missed]
+    row[r.bad] = ds[D_BAD_CRC] + ds[D_BAD_HEADER]
+    row[r.lost] = ds[D_LOST]
+    row[r.latency_ns] = 0.0
+    row[r.period_err_ns] = 0 if flags & F_CATCHUP else ist[I.perr]
     for i in range(m):
-        row[NB + i] = y[i]
-        row[NB + m + i] = ym[i] if stepped else math.nan
+        row[r.y + i] = y[i]
+        row[r.y_m + i] = ym[i] if stepped else math.nan
     for i in range(mu):
-        row[NB + 2 * m + i] = u_out[i]
-        row[NB + 2 * m + mu + i] = u_cmd[i]
+        row[r.u + i] = u_out[i]
+        row[r.u_cmd + i] = u_cmd[i]
 
 
 @loop
-def rig_tick(tag, data, buf, ds, meta, vals, ist, cfg, work, wire, params, state, um, Am, Bm, C, Ad, Bd):  # noqa: C901
-    """The phases ``ist[I_MODE]`` of one tick (module docstring); allocation-free.
+def rig_tick(tag, data, dec, regs, law, model, um):  # noqa: C901
+    """The phases ``ist[I.mode]`` of one tick (module docstring); allocation-free.
 
     ``tag`` is the controller's compile-time tag (:func:`risefly.controllers.dispatch.kind_tag`: one
     specialisation per controller, as every closed loop); ``data`` are the bytes read this tick;
-    ``buf``, ``ds`` the decoder's buffer and state, ``meta``, ``vals`` its one-row output (the
-    newest frame); ``wire`` receives the command frame; ``params``, ``state`` and ``um`` (the
-    reference inputs on the tick grid) are the controller's and ``Am, Bm, C, Ad, Bd`` the reference
-    model's, as in :func:`risefly.fdm.sample.flight_sample`.
+    ``dec`` the decoder's arrays (:class:`Decoding`), whose one-row output is the newest frame;
+    ``regs`` the tick's arrays (:class:`Registers`; ``regs.wire`` receives the command frame);
+    ``law`` and ``model`` the controller and the reference model (:class:`risefly.fdm.sample.Law`,
+    :class:`~risefly.fdm.sample.RefModel`) and ``um`` the reference inputs on the tick grid.
     """
-    mode = ist[I_MODE]
-    m, mu = ist[I_M], ist[I_MU]
-    dt = cfg[ist[I_CFG + C_DT]]
-    y = _vec(work, ist, I_WORK, W_Y)
-    u_out, u_prev = _vec(work, ist, I_WORK, W_U_OUT), _vec(work, ist, I_WORK, W_U_PREV)
-    u_cmd, u_sat = _vec(work, ist, I_WORK, W_U_CMD), _vec(work, ist, I_WORK, W_U_SAT)
-    safe = _vec(cfg, ist, I_CFG, C_SAFE)
-    row = _vec(work, ist, I_WORK, W_ROW)
-    ist[I_FAULT] = 0
-    ist[I_ARMED_NOW] = 0
-    flags = ist[I_FLAGS] if mode & WRITE and not mode & READ else 0
+    ist, cfg, work, wire = regs.ist, regs.cfg, regs.work, regs.wire
+    ds, meta, vals = dec.state, dec.meta, dec.vals
+    mode = ist[I.mode]
+    m, mu = ist[I.m], ist[I.mu]
+    dt = cfg[ist[I.cfg + CV.dt]]
+    y = _vec(work, ist, I.work, WV.y)
+    u_out, u_prev = _vec(work, ist, I.work, WV.u_out), _vec(work, ist, I.work, WV.u_prev)
+    u_cmd, u_sat = _vec(work, ist, I.work, WV.u_cmd), _vec(work, ist, I.work, WV.u_sat)
+    safe = _vec(cfg, ist, I.cfg, CV.safe)
+    row = _vec(work, ist, I.work, WV.row)
+    ist[I.fault] = 0
+    ist[I.armed_now] = 0
+    flags = ist[I.flags] if mode & WRITE and not mode & READ else 0
     if mode & READ:
-        if ist[I_PRE_LINK]:
-            _fault(ist, ist[I_PRE_LINK])
-        count, _ = feed_into(data, 0, buf, ds, meta, vals)
-        if count or ist[I_PENDING]:
-            ist[I_PENDING] = 0
-            ist[I_SILENT] = 0
-            ist[I_GARBAGE_MARK] = ds[D_GARBAGE]
-            ist[I_SEQ] = meta[0, M_SEQ]
-            ist[I_T_DEV] = meta[0, M_T_US]
+        if ist[I.pre_link]:
+            _fault(ist, ist[I.pre_link])
+        count, _ = feed_into(data, 0, dec.buf, ds, meta, vals)
+        if count or ist[I.pending]:
+            ist[I.pending] = 0
+            ist[I.silent] = 0
+            ist[I.garbage_mark] = ds[D_GARBAGE]
+            ist[I.seq] = meta[0, M_SEQ]
+            ist[I.t_dev] = meta[0, M_T_US]
             flags |= F_NEW
-            scale, off = _vec(cfg, ist, I_CFG, C_M_SCALE), _vec(cfg, ist, I_CFG, C_M_OFF)
-            low, high = _vec(cfg, ist, I_CFG, C_M_LOW), _vec(cfg, ist, I_CFG, C_M_HIGH)
+            scale, off = _vec(cfg, ist, I.cfg, CV.m_scale), _vec(cfg, ist, I.cfg, CV.m_off)
+            low, high = _vec(cfg, ist, I.cfg, CV.m_low), _vec(cfg, ist, I.cfg, CV.m_high)
             bad = -1
             for i in range(m):
-                v = scale[i] * vals[0, ist[I_MEAS_POS + i]] + off[i]
+                v = scale[i] * vals[0, ist[I.pos + i]] + off[i]
                 y[i] = v
                 if not (low[i] <= v <= high[i] and math.isfinite(v)):
                     bad = i
             if bad >= 0:
-                ist[I_BAD_I] = bad
-                if ist[I_STATE] == ARMED:
+                ist[I.bad_i] = bad
+                if ist[I.state] == ARMED:
                     _fault(ist, FAULT_RANGE)
-                ist[I_GOOD] = 0
-            elif ist[I_STATE] == DISARMED:
-                ist[I_GOOD] += 1  # ticks with a fresh valid frame: a burst of buffered frames is one
-            if ist[I_STATE] == ARMED and meta[0, M_FLAGS] & FLAG_WATCHDOG:
+                ist[I.good] = 0
+            elif ist[I.state] == DISARMED:
+                ist[I.good] += 1  # ticks with a fresh valid frame: a burst of buffered frames is one
+            if ist[I.state] == ARMED and meta[0, M_FLAGS] & FLAG_WATCHDOG:
                 _fault(ist, FAULT_WATCHDOG)
         else:
-            ist[I_SILENT] += 1
-        bad_run = ds[D_BAD_IN_ROW] + (ds[D_GARBAGE] - ist[I_GARBAGE_MARK]) // ist[I_FSIZE]
-        ist[I_BAD_RUN] = bad_run
-        if bad_run >= ist[I_MAX_BAD]:
+            ist[I.silent] += 1
+        bad_run = ds[D_BAD_IN_ROW] + (ds[D_GARBAGE] - ist[I.garbage_mark]) // ist[I.fsize]
+        ist[I.bad_run] = bad_run
+        if bad_run >= ist[I.max_bad]:
             _fault(ist, FAULT_BAD_RUN)
-        if ist[I_SILENT] >= ist[I_SILENT_TICKS]:
+        if ist[I.silent] >= ist[I.silent_ticks]:
             _fault(ist, FAULT_SILENT)
-        if ist[I_PRE_HOST]:
-            _fault(ist, ist[I_PRE_HOST])
-        if ist[I_STATE] == DISARMED and ist[I_GOOD] >= ist[I_ARM_AFTER]:
-            ist[I_STATE] = ARMED
-            ist[I_ARM_TICK] = ist[I_TICK]
-            ist[I_K_CTRL] = 0
-            ist[I_ARMED_NOW] = 1
+        if ist[I.pre_host]:
+            _fault(ist, ist[I.pre_host])
+        if ist[I.state] == DISARMED and ist[I.good] >= ist[I.arm_after]:
+            ist[I.state] = ARMED
+            ist[I.arm_tick] = ist[I.tick]
+            ist[I.k_ctrl] = 0
+            ist[I.armed_now] = 1
     # ---- the controller: one call site for every mode (the same code for live, catch-up, replay)
-    if mode & CATCHUP or (mode & WRITE and ist[I_STATE] == ARMED):
-        k = min(ist[I_K_CTRL], um.shape[0] - 1)
+    if mode & CATCHUP or (mode & WRITE and ist[I.state] == ARMED):
+        k = min(ist[I.k_ctrl], um.shape[0] - 1)
         if not mode & EXTERNAL:
-            flight_sample(
-                tag, params, state, k * dt, dt, y, _vec(work, ist, I_WORK, W_XM), um[k],
-                um[k - 1] if k else um[0], Am, Bm, C, Ad, Bd, _vec(work, ist, I_WORK, W_REF),
-                _vec(work, ist, I_WORK, W_REF), _vec(cfg, ist, I_CFG, C_LIMITS), ist[I_AW : I_AW + ist[I_NAW]],
-                u_cmd, u_sat, _vec(work, ist, I_WORK, W_YM), _vec(work, ist, I_WORK, W_E),
-                _vec(work, ist, I_WORK, W_NXT), _vec(work, ist, I_WORK, W_SAVED),
+            ref = _vec(work, ist, I.work, WV.ref)
+            inputs = SampleInputs(t=k * dt, dt=dt, y=y, um=um[k], um_prev=um[k - 1] if k else um[0], xv=ref)
+            out = SampleBuffers(
+                xm=_vec(work, ist, I.work, WV.xm), ref=ref, u=u_cmd, u_app=u_sat, ym=_vec(work, ist, I.work, WV.ym),
+                e=_vec(work, ist, I.work, WV.e), nxt=_vec(work, ist, I.work, WV.nxt),
+                saved=_vec(work, ist, I.work, WV.saved),
             )  # fmt: skip
-        ist[I_K_CTRL] += 1
+            flight_sample(tag, law, model, inputs, out)
+        ist[I.k_ctrl] += 1
         flags |= F_STEPPED
     if mode & CATCHUP:
         flags |= F_CATCHUP
         _fill_row(row, ist, ds, work, flags, dt)
         return
     if mode & WRITE:
-        if ist[I_STATE] == ARMED:
-            rate_dt = _vec(cfg, ist, I_CFG, C_RATE_DT)
+        if ist[I.state] == ARMED:
+            rate_dt = _vec(cfg, ist, I.cfg, CV.rate_dt)
             finite = True
             for i in range(mu):
                 c = u_sat[i]
@@ -210,24 +361,24 @@ def rig_tick(tag, data, buf, ds, meta, vals, ist, cfg, work, wire, params, state
                 u_out[i] = lo if c < lo else hi if c > hi else c
             if not finite:
                 _fault(ist, FAULT_NONFINITE)
-            if ist[I_TICK] - ist[I_ARM_TICK] >= ist[I_DONE_TICK]:
+            if ist[I.tick] - ist[I.arm_tick] >= ist[I.done_tick]:
                 _fault(ist, FAULT_DONE)
-        if ist[I_STATE] != ARMED:
+        if ist[I.state] != ARMED:
             for i in range(mu):
                 u_out[i] = safe[i]
             if not flags & F_STEPPED:  # a stepped tick keeps the controller's command in the log
                 for i in range(mu):
                     u_cmd[i] = safe[i]
-        wire_u = _vec(work, ist, I_WORK, W_WIRE_U)
-        c_off, c_scale = _vec(cfg, ist, I_CFG, C_C_OFF), _vec(cfg, ist, I_CFG, C_C_SCALE)
+        wire_u = _vec(work, ist, I.work, WV.wire_u)
+        c_off, c_scale = _vec(cfg, ist, I.cfg, CV.c_off), _vec(cfg, ist, I.cfg, CV.c_scale)
         for i in range(mu):
             u_prev[i] = u_out[i]
-            j = ist[I_MEAS_POS + m + i]
+            j = ist[I.pos + m + i]
             wire_u[j] = (u_out[i] - c_off[j]) / c_scale[j]
-        encode_into(wire, COMMAND, ist[I_CMD_SEQ], ist[I_T_US], wire_u, FLAG_ARMED if ist[I_STATE] == ARMED else 0)
-        ist[I_CMD_SEQ] += 1
+        encode_into(wire, COMMAND, ist[I.cmd_seq], ist[I.t_us], wire_u, FLAG_ARMED if ist[I.state] == ARMED else 0)
+        ist[I.cmd_seq] += 1
         _fill_row(row, ist, ds, work, flags, dt)
-    ist[I_FLAGS] = flags
+    ist[I.flags] = flags
 
 
 class TickArrays:
@@ -235,43 +386,42 @@ class TickArrays:
 
     Parameters
     ----------
-    m, mu, nc : int
-        Plant outputs, plant inputs, wire command channels.
-    n, n_ref : int
-        Reference-model states; length of the reference buffer (0 or 3 n).
+    dims : dict of str to int
+        The sizes of :data:`WORK` and :data:`CFG`: ``m``, ``mu``, ``nc`` (plant outputs, plant
+        inputs, wire command channels), ``n``, ``nref`` (reference-model states, length of the
+        reference buffer: 0 or 3 n) and ``width`` (log columns).
     cfg : dict of str to array_like
-        Every vector of :data:`CFG_VECTORS` (``dt`` a scalar).
-    ints : dict of int to int
-        ``ist`` configuration fields (``I_DONE_TICK``, ``I_ARM_AFTER``, ...).
+        Every field of :data:`CFG` (``dt`` a scalar).
+    ints : dict of str to int
+        Configuration fields of :data:`IST` (``done_tick``, ``arm_after``, ...) by name.
     meas_pos, cmd_pos : sequence of int
         Wire position of each plant output's measurement and of each plant input's command.
-    anti_windup : ndarray
-        :func:`risefly.fdm.sample.anti_windup_fields` of the controller (0 or 3 offsets).
-    width : int
-        Log columns.
+
+    Attributes
+    ----------
+    ist, cfg, work, wire : ndarray
+        The arrays (``wire``: the command frame).
+    views : NamedTuple
+        Every :data:`WORK` vector by name (``views.y``, ``views.row``, ...).
+    registers : Registers
+        The arrays as :func:`rig_tick` takes them.
     """
 
-    def __init__(self, m, mu, nc, n, n_ref, cfg, ints, meas_pos, cmd_pos, anti_windup, width) -> None:
-        sizes = {"y": m, "u_out": mu, "u_prev": mu, "u_cmd": mu, "u_sat": mu, "ym": m, "e": m, "xm": n,
-                 "nxt": n, "ref": n_ref, "saved": 2 * mu, "wire_u": nc, "row": width}  # fmt: skip
-        self.ist = np.zeros(I_MEAS_POS + m + mu, dtype=np.int64)
-        ist = self.ist
-        ist[I_M], ist[I_MU], ist[I_NC] = m, mu, nc
-        for key, value in ints.items():
-            ist[key] = value
-        ist[I_NAW] = len(anti_windup)
-        ist[I_AW : I_AW + len(anti_windup)] = anti_windup
-        ist[I_MEAS_POS : I_MEAS_POS + m] = meas_pos
-        ist[I_MEAS_POS + m : I_MEAS_POS + m + mu] = cmd_pos
-        self.cfg = self._pack(cfg, {k: np.size(v) for k, v in cfg.items()}, CFG_VECTORS, I_CFG)
-        self.work = self._pack({}, sizes, WORK_VECTORS, I_WORK)
-        self.views = {name: self.work[ist[I_WORK + k] : ist[I_WORK + k + 1]] for k, name in enumerate(WORK_VECTORS)}
-
-    def _pack(self, values, sizes, names, first):
-        offsets = np.concatenate([[0], np.cumsum([sizes[k] for k in names])]).astype(np.int64)
-        self.ist[first : first + len(names) + 1] = offsets
-        out = np.zeros(int(offsets[-1]))
-        for k, name in enumerate(names):
-            if name in values:
-                out[offsets[k] : offsets[k + 1]] = values[name]
-        return out
+    def __init__(self, dims: Mapping[str, int], cfg: Mapping[str, Any], ints: Mapping[str, int],
+                 meas_pos: Sequence[int], cmd_pos: Sequence[int]) -> None:  # fmt: skip
+        m, mu = dims["m"], dims["mu"]
+        ist_slices = IST.slices({"m": m, "mu": mu})
+        self.ist = ist = np.zeros(IST.size({"m": m, "mu": mu}), dtype=np.int64)
+        ist[I.m], ist[I.mu] = m, mu
+        for name, value in ints.items():
+            ist[ist_slices[name]] = value
+        ist[I.pos : I.pos + m] = meas_pos
+        ist[I.pos + m : I.pos + m + mu] = cmd_pos
+        self.cfg = CFG.pack(dims, cfg)
+        self.work = np.zeros(WORK.size(dims))
+        for table, layout in ((I.cfg, CFG), (I.work, WORK)):
+            bounds = layout.slices(dims).values()
+            ist[table : table + len(layout.fields) + 1] = [0, *(s.stop for s in bounds)]
+        self.views = WORK.unpack(self.work, dims)
+        self.wire = np.zeros(frame_size(dims["nc"]), dtype=np.uint8)
+        self.registers = Registers(ist=self.ist, cfg=self.cfg, work=self.work, wire=self.wire)
