@@ -40,6 +40,7 @@ from risefly.engine.compiled import SimOptions, build_record
 from risefly.errors import DivergedError, InputError
 from risefly.fdm.jsbsim_plant import DEFAULT_INPUTS, DEFAULT_OUTPUTS, Disturbances, FlightCondition, JSBSimPlant
 from risefly.fdm.linearize import linearize, state_properties
+from risefly.jit import specialisation
 from risefly.models.plant import Plant
 from risefly.record import SimulationRecord
 from risefly.reference import ReferenceModel, first_order_reference
@@ -249,6 +250,13 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="n
     law = Law(params=params, state=state, limits=limits, anti_windup=anti_windup)
     model = RefModel(A=Am, B=Bm, C=C, Ad=Ad, Bd=Bd)
     out = SampleBuffers(xm=xm, ref=ref, u=u, u_app=u_app, ym=ym, e=e, nxt=np.zeros(n), saved=np.zeros(2 * m))
+    y_k = np.zeros(m)  # the sample's measurement: the bound specialisation below reads arrays of fixed types
+
+    def inputs(k: int) -> SampleInputs:
+        return SampleInputs(t=k * dt, dt=dt, y=y_k, um=um[k], um_prev=um[k - 1] if k else um[0],
+                            xv=xv if reads_ref else ref)  # fmt: skip
+
+    sample: Any = specialisation(flight_sample, tag, law, model, inputs(0), out) if c_sample is None else None
     rows = {k: np.full((N, w), np.nan) for k, w in (("y", m), ("y_m", m), ("u", m), ("u_cmd", m), ("x_m", n), ("x", n))}
     observed: dict[str, list[float]] = {}
     status, failure = "ok", ""
@@ -268,9 +276,8 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="n
         if c_sample is not None:
             c_sample.sample(y, um[k], limits, xm, ym, u, u_app)
         else:
-            inputs = SampleInputs(t=t, dt=dt, y=y, um=um[k], um_prev=um[k - 1] if k else um[0],
-                                  xv=xv if reads_ref else ref)  # fmt: skip
-            flight_sample(tag, law, model, inputs, out)
+            y_k[:] = y
+            sample(tag, law, model, inputs(k), out)
         ctrl_s += time.perf_counter() - c0
         rows["y"][k], rows["y_m"][k], rows["u"][k], rows["u_cmd"][k], rows["x"][k] = y, ym, u_app, u, xv
         for key, val in jsb.observe().items():
