@@ -222,7 +222,15 @@ def fly(
 
 
 def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="numba") -> Flight:
-    from risefly.fdm.sample import Law, RefModel, SampleBuffers, SampleInputs, anti_windup_fields, flight_sample
+    from risefly.fdm.sample import (
+        REF_SIGNALS,
+        Law,
+        RefModel,
+        SampleBuffers,
+        SampleInputs,
+        anti_windup_fields,
+        flight_sample,
+    )
 
     dt = jsb.dt
     n, m = linear.n, linear.m
@@ -236,7 +244,7 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="n
     xm = reference.x_m0.copy()
     tag, params, state = kind_tag(ctrl.kind), ctrl.params(), ctrl.initial_state()
     reads_ref = bool(ctrl.reads & {"x_m", "x"})
-    ref = np.zeros(3 * n) if reads_ref else np.empty(0)
+    ref = np.zeros(REF_SIGNALS * n) if reads_ref else np.empty(0)
     anti_windup = anti_windup_fields(ctrl)  # by field name: the thesis' robust family
     c_sample = None
     if backend == "c":  # the exported C: reference model, controller, limits and anti-windup

@@ -27,6 +27,8 @@ from risefly.controllers.dispatch import controller_step
 from risefly.engine.kernel import _row, _row_at  # the engine's row products, inlined here too
 from risefly.jit import loop
 
+#: the reference signals of the controllers that read them: [x_m, x_m', x_m''], n each
+REF_SIGNALS = 3
 #: where :func:`anti_windup_fields` puts the offset of each field it finds, and how many there are
 AW_D, AW_INT_E, AW_PI = 0, 1, 2
 AW_FIELDS = 3
@@ -108,7 +110,7 @@ def flight_sample(tag, law, model, inputs, out):
     for i in range(m):
         ym[i] = _row(C, i, xm)
         e[i] = y[i] - ym[i]
-    if ref.shape[0] == 3 * n:
+    if ref.shape[0] == REF_SIGNALS * n:
         for i in range(n):
             ref[i] = xm[i]
             ref[n + i] = _row(Am, i, xm) + _row(Bm, i, um_k)

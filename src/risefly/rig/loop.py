@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from risefly.errors import InputError
-from risefly.fdm.sample import Law, RefModel
+from risefly.fdm.sample import REF_SIGNALS, Law, RefModel
 from risefly.jit import specialisation
 from risefly.rig import protocol as proto
 from risefly.rig import tick as tk
@@ -53,6 +53,26 @@ from risefly.rig.transport import Link
 from risefly.zoh import zoh
 
 DISARMED, ARMED, FAULT = tk.DISARMED, tk.ARMED, tk.FAULT
+
+NS_PER_S, NS_PER_US, MS_PER_S = 1_000_000_000, 1_000, 1_000
+#: mlockall(2) flags: lock what is mapped now and everything mapped later
+MCL_CURRENT, MCL_FUTURE = 1, 2
+#: how long the loop waits for the device's first valid frame [s], in steps of HELLO_WAIT_S
+FIRST_FRAME_S, HELLO_WAIT_S = 3.0, 0.1
+#: shortest wait for a frame in lockstep before the tick counts the link silent [s]
+LOCKSTEP_WAIT_S = 1.0
+#: the reference inputs are sampled this much past the run's end [s] (and two ticks more)
+UM_MARGIN_S, UM_MARGIN_TICKS = 1.0, 2
+#: the first, compiling run of :meth:`RigLoop.run` lays out its arrays for this long [s]
+WARMUP_S = 1.0
+#: most latencies and period errors kept for the run's percentiles (about 4 million each)
+MAX_SAMPLES = 1 << 22
+#: period of the status line [s], and the latencies of its p99 (the newest ones)
+STATUS_S, STATUS_WINDOW = 0.5, 2000
+#: a tick is on time when it woke within this share of a period of its deadline
+ON_TIME_SHARE = 0.1
+#: percentiles of the run's statistics
+PERCENTILES = (("p50", 50), ("p99", 99), ("p99.9", 99.9))
 
 
 @dataclass
@@ -92,7 +112,7 @@ def realtime_setup(priority: int | None, cpu: int | None, lock: bool) -> list[st
             )
     if lock:
         libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
             notes.append(f"mlockall refused ({os.strerror(ctypes.get_errno())}); memory may be paged (raise memlock)")
     return notes
 
@@ -143,7 +163,7 @@ class RigLoop:
 
         self.scen, self.rig, self.link = scenario, rig, link
         self.lockstep, self.status = lockstep, status
-        self.spin_ns = int(spin_s * 1e9)
+        self.spin_ns = int(spin_s * NS_PER_S)
         if backend not in ("numba", "c"):
             raise InputError(f"unknown backend {backend!r}: use numba or c")
         self.backend = backend
@@ -215,7 +235,7 @@ class RigLoop:
             "t_dev": -1,
         }
         dims = {"m": plant.m, "mu": self.ctrl.m, "nc": len(rig.commands), "n": ref.n,
-                "nref": 3 * ref.n if self.reads_ref else 0, "width": self.width}  # fmt: skip
+                "nref": REF_SIGNALS * ref.n if self.reads_ref else 0, "width": self.width}  # fmt: skip
         self.arrays = tk.TickArrays(dims, self._cfg, ints, self.meas_pos, self.cmd_pos)
         self.ist = self.arrays.ist
         v = self.arrays.views
@@ -228,14 +248,14 @@ class RigLoop:
         self.meta, self.vals = np.zeros((1, proto.M_SIZE), dtype=np.int64), np.zeros((1, proto.MAX_VALUES))
         self.wire = self.arrays.wire
         self._decoding = tk.Decoding(buf=self.dec.buffer, state=self.dec.state, meta=self.meta, vals=self.vals)
-        self._reset_controller(duration + 1.0)
+        self._reset_controller(duration + UM_MARGIN_S)
 
     def _reset_controller(self, horizon_s: float) -> None:
         self.state = self.ctrl.initial_state()
         v = self.arrays.views
         v.xm[:] = self.reference.x_m0
         v.ref[:] = 0.0
-        steps = int(math.ceil(horizon_s / self.dt)) + 2
+        steps = int(math.ceil(horizon_s / self.dt)) + UM_MARGIN_TICKS
         self.um = np.ascontiguousarray(self.reference.sample_inputs(np.arange(steps) * self.dt))
         self.ist[tk.I.k_ctrl] = 0
         law = Law(params=self.params, state=self.state, limits=self.limits, anti_windup=self.anti_windup)
@@ -284,7 +304,7 @@ class RigLoop:
     def run(self, duration: float) -> RunResult:  # noqa: C901 (one loop, one state machine)
         """Run until ``duration`` [s] after arming, a fault or a signal; always ends commanding safe."""
         rig = self.rig
-        self._prepare(1.0)
+        self._prepare(WARMUP_S)
         self._step_controller(np.zeros(self.scen.plant.m))  # compile (or load from numba's cache) first
         self._prepare(duration)
         ist, row, wire = self.ist, self.row, self.wire
@@ -292,8 +312,8 @@ class RigLoop:
         dec = self.dec
         main = threading.current_thread() is threading.main_thread()  # handlers only work there
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
-        period = int(round(self.dt * 1e9))
-        hold = int(rig.stop_hold * 1e9)
+        period = int(round(self.dt * NS_PER_S))
+        hold = int(rig.stop_hold * NS_PER_S)
         lat: list[int] = []
         perr: list[int] = []
         reason, code = "", 0
@@ -309,15 +329,17 @@ class RigLoop:
         hello = proto.encode(proto.COMMAND, 0, 0, self.safe_raw, 0)
         while not ist[tk.I.pending]:
             self.link.write(hello)  # a UDP device learns the host's address from it
-            if self.link.wait(0.1):
+            if self.link.wait(HELLO_WAIT_S):
                 count = dec.feed_newest(self.link.read(), self.meta, self.vals)
                 ist[tk.I.pending] = count > 0  # the newest frame waits in meta/vals for the first tick
-            if self._stop_signal or time.perf_counter_ns() - t_start > 3e9:
+            if self._stop_signal or time.perf_counter_ns() - t_start > FIRST_FRAME_S * NS_PER_S:
                 gc.enable()
                 gc.unfreeze()
                 for s, h in old.items():
                     signal.signal(s, h)
-                why = f"stopped by {self._stop_signal}" if self._stop_signal else "no valid frame within 3 s"
+                why = f"no valid frame within {FIRST_FRAME_S:g} s"
+                if self._stop_signal:
+                    why = f"stopped by {self._stop_signal}"
                 return RunResult(1, f"{why} from {self.link.description} (device running? right baud and channels?)")
         t0 = time.perf_counter_ns()
         deadline = t0 + int(rig.align * period) if not self.lockstep else t0
@@ -328,13 +350,13 @@ class RigLoop:
                 if not self.lockstep:
                     now = time.perf_counter_ns()
                     if deadline - now > self.spin_ns:
-                        time.sleep((deadline - now - self.spin_ns) * 1e-9)
+                        time.sleep((deadline - now - self.spin_ns) / NS_PER_S)
                     while time.perf_counter_ns() < deadline:
                         pass
                     wake = time.perf_counter_ns()
                     late = (wake - deadline) // period
                 else:  # lockstep: answer each frame as it comes
-                    if not ist[tk.I.pending] and not self.link.wait(max(rig.silent_ticks * self.dt, 1.0)):
+                    if not ist[tk.I.pending] and not self.link.wait(max(rig.silent_ticks * self.dt, LOCKSTEP_WAIT_S)):
                         ist[tk.I.silent] = rig.silent_ticks - 1
                     wake = time.perf_counter_ns()
                     late = 0
@@ -343,7 +365,7 @@ class RigLoop:
                     missed += late
                     deadline += late * period
                     tick += late
-                ist[tk.I.tick], ist[tk.I.wake_ns], ist[tk.I.t_us] = tick, wake, (wake - t0) // 1000
+                ist[tk.I.tick], ist[tk.I.wake_ns], ist[tk.I.t_us] = tick, wake, (wake - t0) // NS_PER_US
                 ist[tk.I.missed], ist[tk.I.perr] = missed, 0 if self.lockstep else wake - deadline
                 # ---- read
                 ist[tk.I.pre_link] = 0
@@ -391,13 +413,13 @@ class RigLoop:
                 if fault:
                     reason, code = self._reason(fault, link_error), 0 if fault == tk.FAULT_DONE else 1
                     stop_at = wake + hold
-                if ist[tk.I.flags] & F_NEW and len(lat) < 1 << 22:
+                if ist[tk.I.flags] & F_NEW and len(lat) < MAX_SAMPLES:
                     lat.append(latency)
-                if not self.lockstep and len(perr) < 1 << 22:
+                if not self.lockstep and len(perr) < MAX_SAMPLES:
                     perr.append(wake - deadline)
                 self._append(row, latency)
                 # ---- status, stop
-                if self.status and wake - last_status > 5e8:
+                if self.status and wake - last_status > STATUS_S * NS_PER_S:
                     last_status = wake
                     self._status_line(int(ist[tk.I.state]), tick, lat, missed, dec, t0, wake)
                 if stop_at is not None and wake >= stop_at:
@@ -433,7 +455,7 @@ class RigLoop:
             return f"{ist[tk.I.bad_run]} bad frames in a row (bad CRC, bad header or garbage) from the device"
         if fault == tk.FAULT_SILENT:
             silent = int(ist[tk.I.silent])
-            return f"no valid frame for {silent} periods ({silent * self.dt * 1e3:.1f} ms): link silent"
+            return f"no valid frame for {silent} periods ({silent * self.dt * MS_PER_S:.1f} ms): link silent"
         if fault == tk.FAULT_NONFINITE:
             return f"controller output non-finite at t = {(ist[tk.I.tick] - ist[tk.I.arm_tick]) * self.dt:.3f} s"
         if fault == tk.FAULT_DONE:
@@ -456,10 +478,10 @@ class RigLoop:
         lw.head += 1
 
     def _status_line(self, state, tick, lat, missed, dec, t0, now) -> None:
-        el = (now - t0) * 1e-9
-        p99 = np.percentile(lat[-2000:], 99) * 1e-3 if lat else math.nan
+        el = (now - t0) / NS_PER_S
+        p99 = np.percentile(lat[-STATUS_WINDOW:], 99) / NS_PER_US if lat else math.nan
         line = (
-            f"rig: {STATES[state]:8s} t={el:7.2f}s rate={tick / max(el, 1e-9):7.1f}Hz "
+            f"rig: {STATES[state]:8s} t={el:7.2f}s rate={tick / max(el, 1 / NS_PER_S):7.1f}Hz "
             f"p99 read->write={p99:6.1f}us missed={missed} bad={dec.stats.bad} lost={dec.stats.lost}"
         )
         sys.stderr.write(("\r" + line) if sys.stderr.isatty() else line + "\n")
@@ -469,13 +491,11 @@ class RigLoop:
         def pct(v: list[int]) -> dict[str, float]:
             if not v:
                 return {}
-            a = np.asarray(v) * 1e-3
-            return {k: float(np.percentile(a, q)) for k, q in (("p50", 50), ("p99", 99), ("p99.9", 99.9))} | {
-                "max": float(a.max())
-            }
+            a = np.asarray(v) / NS_PER_US
+            return {k: float(np.percentile(a, q)) for k, q in PERCENTILES} | {"max": float(a.max())}
 
-        # on time: woke within 10 % of a period of its deadline; a skipped tick is late
-        n_on = int(np.sum(np.abs(np.asarray(perr)) < 0.1 * self.dt * 1e9)) if perr else 0
+        # on time: woke within ON_TIME_SHARE of a period of its deadline; a skipped tick is late
+        n_on = int(np.sum(np.abs(np.asarray(perr)) < ON_TIME_SHARE * self.dt * NS_PER_S)) if perr else 0
         on_time = n_on / (len(perr) + missed) if perr else math.nan
         st = dec.stats
         return {

@@ -18,7 +18,11 @@ import numpy as np
 
 from risefly.errors import InputError
 from risefly.rig.log import F_CATCHUP, F_STEPPED, read_log
+from risefly.rig.loop import NS_PER_US, RigLoop
 from risefly.rig.tick import ARMED, ROW, starts
+
+#: bins of the latency histograms
+HIST_BINS = 100
 
 
 def _columns(header: dict[str, Any]) -> tuple[Any, dict[str, slice]]:
@@ -70,7 +74,6 @@ def replay(path: str | Path) -> dict[str, Any]:
         ``first_mismatch`` (tick or None), ``metrics``.
     """
     from risefly.rig.config import parse_rig
-    from risefly.rig.loop import RigLoop
     from risefly.scenario import build_scenario
 
     header, data = read_log(path)
@@ -119,10 +122,10 @@ def plot_log(path: str | Path, out: str | Path) -> list[Path]:
     plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
     at, _ = _columns(header)
-    lat = data[data[:, at.latency_ns] > 0, at.latency_ns] * 1e-3
-    ax[0].hist(lat, bins=100, log=True)
+    lat = data[data[:, at.latency_ns] > 0, at.latency_ns] / NS_PER_US
+    ax[0].hist(lat, bins=HIST_BINS, log=True)
     ax[0].set_xlabel("read -> write latency [us]")
-    ax[1].hist(np.abs(data[:, at.period_err_ns]) * 1e-3, bins=100, log=True)
+    ax[1].hist(np.abs(data[:, at.period_err_ns]) / NS_PER_US, bins=HIST_BINS, log=True)
     ax[1].set_xlabel("|wake-up - deadline| [us]")
     fig.tight_layout()
     p = Path(out) / "latency.png"
