@@ -43,20 +43,35 @@ from risefly.jit import exact_loop
 from risefly.netaddress import parse_address
 from risefly.rig import protocol as proto
 from risefly.rig.config import RigConfig
+from risefly.rig.transport import READ_MAX
 from risefly.zoh import zoh
 
 FAULT_KINDS = ("off", "stuck", "garbage", "corrupt", "wrong", "slow", "delayed", "intermittent", "disconnect")
+#: a fault's parameters when its text leaves them out
+FAULT_DEFAULTS: dict[str, dict[str, float]] = {
+    "wrong": {"value": math.nan},
+    "slow": {"factor": 4.0},
+    "delayed": {"by": 0.02},
+    "intermittent": {"p": 0.5},
+}
 _FAULT_HELP = {
     "off": "no measurement frames (a silent link)",
     "stuck": "a frozen sensor: channel (default all) keeps its value",
     "garbage": "random bytes instead of frames",
     "corrupt": "frames with one flipped bit (bad CRC)",
-    "wrong": "channel reads value (nan, inf or a number, default nan)",
-    "slow": "one frame every factor periods (default 4)",
-    "delayed": "frames late by `by` seconds (default 0.02)",
-    "intermittent": "each frame dropped with probability p (default 0.5)",
+    "wrong": f"channel reads value (nan, inf or a number, default {FAULT_DEFAULTS['wrong']['value']:g})",
+    "slow": f"one frame every factor periods (default {FAULT_DEFAULTS['slow']['factor']:g})",
+    "delayed": f"frames late by `by` seconds (default {FAULT_DEFAULTS['delayed']['by']:g})",
+    "intermittent": f"each frame dropped with probability p (default {FAULT_DEFAULTS['intermittent']['p']:g})",
     "disconnect": "the link closes (the pty's master end, or the UDP socket)",
 }
+#: a sample STALL_PERIODS periods late is recorded as the device's own stall; one RESYNC_PERIODS
+#: late resynchronises the device's clock instead of catching up
+STALL_PERIODS, RESYNC_PERIODS = 2, 10
+#: the GIL switch interval while serving [s] (the record's writer thread gives the GIL back within it)
+SERVE_SWITCH_S = 1e-4
+#: how often the lockstep device looks for the host's hello [s]
+HELLO_POLL_S = 0.1
 
 
 @dataclass
@@ -97,6 +112,11 @@ def parse_fault(text: str) -> Fault:
         else:
             fault.params[key] = num
     return fault
+
+
+def _param(fault: Fault, key: str) -> float:
+    """Parameter ``key`` of ``fault``, or its default (:data:`FAULT_DEFAULTS`)."""
+    return fault.params.get(key, FAULT_DEFAULTS[fault.kind][key])
 
 
 @exact_loop
@@ -306,7 +326,7 @@ class Emulator:
         self._running = True
         self._extra_ns = 0
         self.uart_dropped = 0  # samples replaced on a busy line
-        self._frame_bits = 10 * proto.frame_size(len(rig.measurements))
+        self._frame_bits = proto.UART_BITS_PER_BYTE * proto.frame_size(len(rig.measurements))
 
     # -- links --------------------------------------------------------------------------------
     def open_pty(self) -> str:
@@ -335,12 +355,12 @@ class Emulator:
             out = b""
             while True:
                 try:
-                    data, self.peer = self.sock.recvfrom(65536)
+                    data, self.peer = self.sock.recvfrom(READ_MAX)
                 except (BlockingIOError, ConnectionRefusedError):
                     return out
                 out += data
         try:
-            return os.read(self.fd, 65536)
+            return os.read(self.fd, READ_MAX)
         except (BlockingIOError, OSError):
             return b""
 
@@ -356,7 +376,7 @@ class Emulator:
 
     # -- device logic ---------------------------------------------------------------------------
     def _t_fault(self, now_ns: int) -> float:
-        return (now_ns - self.armed_at_ns) * 1e-9 if self.ever_armed else -math.inf
+        return (now_ns - self.armed_at_ns) * proto.S_PER_NS if self.ever_armed else -math.inf
 
     def _on_bytes(self, data: bytes, now_ns: int) -> int:
         commands = 0
@@ -400,14 +420,14 @@ class Emulator:
             if k == "off":
                 self.rec.event(ev="meas", t=now_ns, seq=seq, fault="off", sent=False)
                 return None
-            if k == "intermittent" and self.rng.random() < prm.get("p", 0.5):
+            if k == "intermittent" and self.rng.random() < _param(fault, "p"):
                 self.rec.event(ev="meas", t=now_ns, seq=seq, fault="intermittent", sent=False)
                 return None
-            if k == "slow" and seq % int(prm.get("factor", 4)):
+            if k == "slow" and seq % int(_param(fault, "factor")):
                 self.rec.event(ev="meas", t=now_ns, seq=seq, fault="slow", sent=False)
                 return None
             if k == "delayed":
-                self._extra_ns = int(prm.get("by", 0.02) * 1e9)
+                self._extra_ns = int(_param(fault, "by") * proto.NS_PER_S)
             if k == "stuck":
                 if self.stuck is None:
                     self.stuck = list(y)
@@ -418,7 +438,7 @@ class Emulator:
                 chans = [int(prm["channel"])] if "channel" in prm else range(len(y))
                 for c in chans:  # the value is physical: the device sends it in its own units
                     ch = self.rig.measurements[c]
-                    y[c] = (prm.get("value", math.nan) - ch.offset) / ch.scale
+                    y[c] = (_param(fault, "value") - ch.offset) / ch.scale
             if k == "garbage":
                 raw = self.rng.integers(0, 256, proto.frame_size(len(y)), dtype=np.uint8).tobytes()
                 self.rec.event(ev="meas", t=now_ns, seq=seq, fault="garbage", sent=True)
@@ -447,7 +467,7 @@ class Emulator:
         return False
 
     def _watchdog(self, now_ns: int) -> None:
-        if self.armed and now_ns - self.last_cmd_ns > self.rig.device_watchdog * 1e9:
+        if self.armed and now_ns - self.last_cmd_ns > self.rig.device_watchdog * proto.NS_PER_S:
             self.tripped, self.armed = True, False
             self.model.set_command(self.safe)
             self.rec.event(ev="watchdog", t=now_ns, last_cmd=self.last_cmd_ns, applied=list(self.safe))
@@ -468,7 +488,7 @@ class Emulator:
         gc.disable()
         # the record's writer thread holds the GIL while it encodes: give it back within 0.1 ms, not 5 ms
         switch = sys.getswitchinterval()
-        sys.setswitchinterval(1e-4)
+        sys.setswitchinterval(SERVE_SWITCH_S)
         self.rec.start()
         try:
             (self._serve_lockstep if self.lockstep else self._serve_realtime)(duration)
@@ -483,11 +503,11 @@ class Emulator:
             self.rec.close()
 
     def _serve_realtime(self, duration: float) -> None:
-        period_ns = int(round(self.period * 1e9))
-        delay_ns = int(self.rig.emulator.delay * 1e9)
-        tx_ns = int(self._frame_bits / self.rig.baud * 1e9)
+        period_ns = int(round(self.period * proto.NS_PER_S))
+        delay_ns = int(self.rig.emulator.delay * proto.NS_PER_S)
+        tx_ns = int(self._frame_bits / self.rig.baud * proto.NS_PER_S)
         t0 = time.monotonic_ns()
-        end = t0 + duration * 1e9
+        end = t0 + duration * proto.NS_PER_S
         next_sample = t0
         line_free = t0  # when the line has sent the last queued frame
         queue: deque[tuple[int, bytes, int]] = deque()  # (time its last byte arrives, frame, seq)
@@ -495,24 +515,24 @@ class Emulator:
             now = time.monotonic_ns()
             wake = min(next_sample, queue[0][0]) if queue else next_sample
             if self.fd >= 0:
-                r, _, _ = select.select([self.fd], [], [], max(wake - now, 0) * 1e-9)
+                r, _, _ = select.select([self.fd], [], [], max(wake - now, 0) * proto.S_PER_NS)
                 now = time.monotonic_ns()
                 if r:
                     data = self._read()
-                    self.model.advance_to((now - t0) * 1e-9)
+                    self.model.advance_to((now - t0) * proto.S_PER_NS)
                     self._on_bytes(data, now)
             else:
-                time.sleep(max(wake - now, 0) * 1e-9)
+                time.sleep(max(wake - now, 0) * proto.S_PER_NS)
                 now = time.monotonic_ns()
             self._watchdog(now)
             if now >= next_sample:
-                if now - next_sample > 2 * period_ns:  # the device itself was late: say so in the record
+                if now - next_sample > STALL_PERIODS * period_ns:  # the device itself was late: say so in the record
                     self.rec.event(ev="stall", t=now, late_ns=now - next_sample)
-                t = (next_sample - t0) * 1e-9
+                t = (next_sample - t0) * proto.S_PER_NS
                 self.model.advance_to(t)
                 self.model.update_fan(t, self.period)
                 self._extra_ns = 0
-                frame = self._measurement(now, (next_sample - t0) // 1000)
+                frame = self._measurement(now, (next_sample - t0) // proto.NS_PER_US)
                 if self._check_disconnect(now):
                     frame = None
                     queue.clear()
@@ -527,7 +547,7 @@ class Emulator:
                     line_free = start + tx_ns
                     queue.append((line_free, frame, self.seq - 1))
                 next_sample += period_ns
-                if now - next_sample > 10 * period_ns:  # the emulator itself fell behind: resynchronise
+                if now - next_sample > RESYNC_PERIODS * period_ns:  # the emulator itself fell behind: resynchronise
                     next_sample = now + period_ns
             while queue and now >= queue[0][0]:
                 _, frame, seq = queue.popleft()
@@ -535,11 +555,11 @@ class Emulator:
                 self.rec.event(ev="tx", t=time.monotonic_ns(), seq=seq)  # detectable from here on
 
     def _serve_lockstep(self, duration: float) -> None:
-        period_us = int(round(self.period * 1e6))
+        period_us = int(round(self.period * proto.US_PER_S))
         steps = int(round(duration / self.period)) if math.isfinite(duration) else -1
         k = 0
         while self._running and self.decoder.stats.frames == 0:  # the host says hello first
-            r, _, _ = select.select([self.fd], [], [], 0.1)
+            r, _, _ = select.select([self.fd], [], [], HELLO_POLL_S)
             if r:
                 self._on_bytes(self._read(), time.monotonic_ns())
         while self._running and k != steps:

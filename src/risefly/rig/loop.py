@@ -54,7 +54,8 @@ from risefly.zoh import zoh
 
 DISARMED, ARMED, FAULT = tk.DISARMED, tk.ARMED, tk.FAULT
 
-NS_PER_S, NS_PER_US, MS_PER_S = 1_000_000_000, 1_000, 1_000
+NS_PER_S, NS_PER_US = proto.NS_PER_S, proto.NS_PER_US
+MS_PER_S = 1_000
 #: mlockall(2) flags: lock what is mapped now and everything mapped later
 MCL_CURRENT, MCL_FUTURE = 1, 2
 #: how long the loop waits for the device's first valid frame [s], in steps of HELLO_WAIT_S

@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from risefly.jit import kernel, loop
+from risefly.rig.transport import READ_MAX
 
 MAGIC = b"\xa5\x5a"
 VERSION = 1
@@ -35,6 +36,11 @@ COMMAND = 2
 HEADER_SIZE = 14
 CRC_SIZE = 2
 MAX_VALUES = 32
+#: bits on a serial line per byte (8N1: a start bit, eight data bits, a stop bit)
+UART_BITS_PER_BYTE = 10
+#: time units: the frames' timestamps are in microseconds, the loops' clocks in nanoseconds
+NS_PER_S, NS_PER_US, US_PER_S = 1_000_000_000, 1_000, 1_000_000
+S_PER_NS = 1e-9
 
 #: measurement flags
 FLAG_DEVICE_ARMED = 0x01  # the device applies the host's commands
@@ -370,7 +376,7 @@ class Decoder:
         self.state[D_N_VALUES] = -1 if n_values is None else n_values
         self.state[D_WINDOW] = restart_window
         # whole frames leave at once; what stays is less than one frame, so room never runs out
-        self.buffer = np.zeros(4 * frame_size(MAX_VALUES) + 65536, dtype=np.uint8)
+        self.buffer = np.zeros(4 * frame_size(MAX_VALUES) + READ_MAX, dtype=np.uint8)
         self._meta = np.zeros((self._ROWS, M_SIZE), dtype=np.int64)
         self._vals = np.zeros((self._ROWS, MAX_VALUES))
 

@@ -18,7 +18,8 @@ import numpy as np
 
 from risefly.errors import InputError
 from risefly.rig.log import F_CATCHUP, F_STEPPED, read_log
-from risefly.rig.loop import NS_PER_US, RigLoop
+from risefly.rig.loop import RigLoop
+from risefly.rig.protocol import NS_PER_US
 from risefly.rig.tick import ARMED, ROW, starts
 
 #: bins of the latency histograms

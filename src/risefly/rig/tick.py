@@ -17,6 +17,11 @@ declared by a :class:`~risefly.controllers.layout.Layout` (the one place its fie
 - ``work`` (float64, :data:`WORK`): y, the commands, the reference model's state and the log row
   (:data:`ROW`, the log's record).
 
+The controller (its parameters, state, limits and anti-windup offsets) and the reference model
+come as :class:`~risefly.fdm.sample.Law` and :class:`~risefly.fdm.sample.RefModel`, the arrays as
+:class:`Decoding` and :class:`Registers`; the loop calls the tick's specialisation, bound once
+(:func:`risefly.jit.specialisation`), so the NamedTuples are not typed again on every tick.
+
 A call runs the phases in ``ist[I.mode]``: ``READ`` (decode what arrived, check it, latch faults,
 arm), ``WRITE`` (step the controller when armed, clip, rate-limit, encode the command, fill the log
 row) or ``CATCHUP`` (one controller step holding the last measurement, for a skipped tick, and its

@@ -22,6 +22,9 @@ from pathlib import Path
 from risefly.errors import InputError
 from risefly.netaddress import parse_address
 
+#: most bytes one read of a link takes (a pty's or a socket's)
+READ_MAX = 65536
+
 
 class Link:
     """A non-blocking byte link (the base class serves any object with a file descriptor)."""
@@ -33,7 +36,7 @@ class Link:
     def read(self) -> bytes:
         """Bytes available now (``b""`` if none); raises ``ConnectionError`` when the link is gone."""
         try:
-            data = os.read(self.fd, 65536)
+            data = os.read(self.fd, READ_MAX)
         except BlockingIOError:
             return b""
         except OSError as exc:
@@ -127,7 +130,7 @@ class UdpLink(Link):
         out = b""
         while True:
             try:
-                out += self.sock.recv(65536)
+                out += self.sock.recv(READ_MAX)
             except BlockingIOError:
                 return out
             except ConnectionRefusedError:
