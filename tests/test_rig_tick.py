@@ -195,3 +195,23 @@ def test_catch_up_steps_hold_the_measurement_and_log_their_rows(tmp_path):
         assert r[col.flags] == F_STEPPED | F_CATCHUP and list(r[col.y : col.y + 2]) == [1.0, 2.0]
         assert r[col.t_ctrl] == (k0 + j) * loop.dt  # controller time of each step
     assert loop.row[col.flags] == F_NEW | F_STEPPED and loop.row[col.t_ctrl] == (k0 + 2) * loop.dt
+
+
+def test_the_tick_layouts_are_the_one_declaration_of_its_arrays_and_the_log_row(tmp_path):
+    """I, CV and WV come from IST, CFG and WORK; the log header's columns and every row come from ROW."""
+    loop = _loop(tmp_path)
+    m, mu = loop.m, loop.ctrl.m
+    ist = tk.IST.slices({"m": m, "mu": mu})
+    assert all(getattr(tk.I, name) == s.start for name, s in ist.items())
+    assert loop.ist.shape[0] == tk.IST.size({"m": m, "mu": mu})
+    assert list(tk.CV) == list(range(len(tk.CFG.fields))) and list(tk.WV) == list(range(len(tk.WORK.fields)))
+    cols = loop.header["columns"]
+    assert len(cols) == loop.width == tk.ROW.size({"m": m, "mu": mu})
+    for f in tk.ROW.fields:
+        at = getattr(loop.col, f.name)
+        assert cols[at] == f.name if f.size == "1" else cols[at].startswith(f.name + ".")
+    # the work vectors lie where the offsets table in ist says, and the views are them
+    for k, f in enumerate(tk.WORK.fields):
+        view = getattr(loop.arrays.views, f.name)
+        lo, hi = loop.ist[tk.I.work + k], loop.ist[tk.I.work + k + 1]
+        assert view.shape[0] == hi - lo and (lo == hi or np.shares_memory(view, loop.arrays.work[lo:hi]))
