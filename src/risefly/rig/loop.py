@@ -49,6 +49,7 @@ from risefly.rig import protocol as proto
 from risefly.rig import tick as tk
 from risefly.rig.config import RigConfig
 from risefly.rig.log import F_NEW, STATES, LogWriter
+from risefly.rig.registers import starts
 from risefly.rig.transport import Link
 from risefly.zoh import zoh
 
@@ -211,7 +212,7 @@ class RigLoop:
             "columns": list(tk.log_columns(plant.outputs, plant.inputs)),
         }
         self.width = len(self.header["columns"])
-        self.col = tk.starts(tk.ROW, {"m": plant.m, "mu": ctrl.m})  # where each log column starts
+        self.col = starts(tk.ROW, {"m": plant.m, "mu": ctrl.m})  # where each log column starts
         self.log = LogWriter(log_path, self.header, self.width) if log_path else None
         self._stop_signal: str | None = None
         self.c_sample = None

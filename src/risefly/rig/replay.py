@@ -20,7 +20,8 @@ from risefly.errors import InputError
 from risefly.rig.log import F_CATCHUP, F_STEPPED, read_log
 from risefly.rig.loop import RigLoop
 from risefly.rig.protocol import NS_PER_US
-from risefly.rig.tick import ARMED, ROW, starts
+from risefly.rig.registers import starts
+from risefly.rig.tick import ARMED, ROW
 
 #: bins of the latency histograms
 HIST_BINS = 100

@@ -61,6 +61,7 @@ from risefly.rig.protocol import (
     feed_into,
     frame_size,
 )
+from risefly.rig.registers import constant_starts, ordinals
 
 #: states of the loop (``ist[I.state]``): their numbers in the log's ``state`` column
 DISARMED, ARMED, FAULT = (STATES.index(name) for name in ("DISARMED", "ARMED", "FAULT"))
@@ -177,30 +178,11 @@ IST = Layout(
 )
 
 
-def starts(layout: Layout, dims: Mapping[str, int]) -> Any:
-    """Where each field of ``layout`` starts for ``dims``: its ``index_type`` (a NamedTuple of ints)."""
-    return layout.index_type(*(s.start for s in layout.slices(dims).values()))
-
-
-def _constant_starts(layout: Layout) -> Any:
-    """:func:`starts` that no dimension moves (only the last field may be sized by one)."""
-    names = (*layout.dims, *(f.name for f in layout.fields if f.dim))
-    at0, at1 = (starts(layout, dict.fromkeys(names, k)) for k in (0, 1))
-    if at0 != at1:
-        raise ValueError(f"layout {layout.name}: a field before the last is sized by a dimension")
-    return at0
-
-
-def _ordinals(layout: Layout) -> Any:
-    """Each field's number in ``layout`` (its entry in an offsets table)."""
-    return layout.index_type(*range(len(layout.fields)))
-
-
 #: compile-time constants: where each ``ist`` field starts (``ist[I.state]``), and which entry of
 #: the offsets tables ``ist[I.cfg:]`` and ``ist[I.work:]`` each ``cfg`` and ``work`` vector is
-I = _constant_starts(IST)  # noqa: E741 (the registers' one-letter name, as the controllers' P and S)
-CV = _ordinals(CFG)
-WV = _ordinals(WORK)
+I = constant_starts(IST)  # noqa: E741 (the registers' one-letter name, as the controllers' P and S)
+CV = ordinals(CFG)
+WV = ordinals(WORK)
 _row_at = ROW.index_function()
 
 
