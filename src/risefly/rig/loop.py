@@ -345,7 +345,7 @@ class RigLoop:
                 return RunResult(1, f"{why} from {self.link.description} (device running? right baud and channels?)")
         t0 = time.perf_counter_ns()
         deadline = t0 + int(rig.align * period) if not self.lockstep else t0
-        ist[tk.I.garbage_mark] = dec.state[proto.D_GARBAGE]
+        ist[tk.I.garbage_mark] = dec.state[proto.D.garbage]
         try:
             while True:
                 # ---- wait for the deadline: sleep, then spin

@@ -26,7 +26,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from risefly.controllers.layout import Field, Layout
 from risefly.jit import kernel, loop
+from risefly.rig.registers import constant_starts
 from risefly.rig.transport import READ_MAX
 
 MAGIC = b"\xa5\x5a"
@@ -230,23 +232,55 @@ class LinkStats:
         return self.bad_crc + self.bad_header
 
 
-#: Fields of a decoder's state, an int64 array shared by :class:`Decoder` and the rig loop's tick.
-(D_LEN, D_HAS_SEQ, D_LAST_SEQ, D_T_LAST, D_T_HIGH, D_BAD_IN_ROW, D_FRAMES, D_LOST, D_DUPLICATE, D_RESTARTS,
- D_BAD_CRC, D_BAD_HEADER, D_GARBAGE, D_KIND, D_N_VALUES, D_WINDOW) = range(16)  # fmt: skip
-D_SIZE = 16
+#: A decoder's state, an int64 array shared by :class:`Decoder` and the rig loop's tick.
+DECODER = Layout(
+    "decoder",
+    (
+        Field("length", doc="bytes held in the buffer"),
+        Field("has_seq", doc="a valid frame was seen (its sequence number is in last_seq)"),
+        Field("last_seq", doc="sequence number of the last valid frame"),
+        Field("t_last", doc="its 32-bit timestamp [us]"),
+        Field("t_high", doc="the wraps of the 32-bit timestamp so far, times 2^32 [us]"),
+        Field("bad_in_row", doc="bad frames since the last valid one"),
+        Field("frames", doc="valid frames"),
+        Field("lost", doc="frames missing from the sequence"),
+        Field("duplicate", doc="frames repeated (or a little behind the last one)"),
+        Field("restarts", doc="sender restarts (a sequence number far behind)"),
+        Field("bad_crc", doc="frames with a bad CRC"),
+        Field("bad_header", doc="frames with a bad version, type or length"),
+        Field("garbage", doc="bytes outside any frame"),
+        Field("kind", doc="the frame type accepted (0: both)"),
+        Field("n_values", doc="the payload length accepted (-1: any)"),
+        Field("window", doc="a sequence number further behind than this is a restart"),
+    ),
+    mutable=True,
+)
 #: Columns of a decoded frame's row in ``meta`` (its values go to the same row of ``vals``).
-M_KIND, M_FLAGS, M_SEQ, M_T_US, M_N = range(5)
-M_SIZE = 5
+FRAME = Layout(
+    "frame",
+    (
+        Field("kind", doc="MEASUREMENT or COMMAND"),
+        Field("flags", doc="the frame's flags (FLAG_*)"),
+        Field("seq", doc="sequence number"),
+        Field("t_us", doc="sender timestamp, unwrapped [us]"),
+        Field("n", doc="values in the payload"),
+    ),
+    mutable=True,
+)
+#: where each field lies, compile-time constants of the compiled decoder (``ds[D.garbage]``,
+#: ``meta[r, M.seq]``), and the sizes of the arrays
+D, M = constant_starts(DECODER), constant_starts(FRAME)
+D_SIZE, M_SIZE = DECODER.size({}), FRAME.size({})
 
 
 @kernel
 def _scan(buf, ds, meta, vals, count):  # noqa: C901 (one pass of the byte-level state machine)
-    """Decode the whole frames held in ``buf[:ds[D_LEN]]`` into rows ``count``.. of meta/vals.
+    """Decode the whole frames held in ``buf[:ds[D.length]]`` into rows ``count``.. of meta/vals.
 
     A one-row ``meta`` keeps only the newest frame (row 0 overwritten); otherwise scanning stops
     when the rows are full. The consumed bytes are dropped from ``buf``. Returns the new count.
     """
-    have = ds[D_LEN]
+    have = ds[D.length]
     rows = meta.shape[0]
     pos = 0
     while rows == 1 or count < rows:
@@ -255,10 +289,10 @@ def _scan(buf, ds, meta, vals, count):  # noqa: C901 (one pass of the byte-level
             i += 1
         if i + 1 >= have:  # no magic: keep a last 0xA5, it may start one
             keep = 1 if have > pos and buf[have - 1] == 0xA5 else 0
-            ds[D_GARBAGE] += have - pos - keep
+            ds[D.garbage] += have - pos - keep
             pos = have - keep
             break
-        ds[D_GARBAGE] += i - pos
+        ds[D.garbage] += i - pos
         pos = i
         if have - pos < 5:
             break
@@ -267,11 +301,11 @@ def _scan(buf, ds, meta, vals, count):  # noqa: C901 (one pass of the byte-level
             version != VERSION
             or (kind != MEASUREMENT and kind != COMMAND)
             or n > MAX_VALUES
-            or (ds[D_KIND] != 0 and kind != ds[D_KIND])
-            or (ds[D_N_VALUES] >= 0 and n != ds[D_N_VALUES])
+            or (ds[D.kind] != 0 and kind != ds[D.kind])
+            or (ds[D.n_values] >= 0 and n != ds[D.n_values])
         ):
-            ds[D_BAD_HEADER] += 1
-            ds[D_BAD_IN_ROW] += 1
+            ds[D.bad_header] += 1
+            ds[D.bad_in_row] += 1
             pos += 1
             continue
         size = HEADER_SIZE + 4 * n + CRC_SIZE
@@ -279,8 +313,8 @@ def _scan(buf, ds, meta, vals, count):  # noqa: C901 (one pass of the byte-level
             break
         crc = np.int64(buf[pos + size - 2]) | np.int64(buf[pos + size - 1]) << 8
         if crc_over(buf, pos + 2, pos + size - 2, 0xFFFF) != crc:
-            ds[D_BAD_CRC] += 1
-            ds[D_BAD_IN_ROW] += 1
+            ds[D.bad_crc] += 1
+            ds[D.bad_in_row] += 1
             pos += 1
             continue
         flags = np.int64(buf[pos + 5])
@@ -288,31 +322,31 @@ def _scan(buf, ds, meta, vals, count):  # noqa: C901 (one pass of the byte-level
         t32 = _u32(buf, pos + 10)
         first = pos + HEADER_SIZE
         pos += size
-        ds[D_BAD_IN_ROW] = 0
-        if ds[D_HAS_SEQ]:
-            gap = (seq - ds[D_LAST_SEQ]) & 0xFFFFFFFF
+        ds[D.bad_in_row] = 0
+        if ds[D.has_seq]:
+            gap = (seq - ds[D.last_seq]) & 0xFFFFFFFF
             if gap == 0 or gap >= 0x80000000:
-                behind = (ds[D_LAST_SEQ] - seq) & 0xFFFFFFFF
-                if gap == 0 or behind <= ds[D_WINDOW]:
-                    ds[D_DUPLICATE] += 1
+                behind = (ds[D.last_seq] - seq) & 0xFFFFFFFF
+                if gap == 0 or behind <= ds[D.window]:
+                    ds[D.duplicate] += 1
                     continue
-                ds[D_RESTARTS] += 1  # far behind: the sender restarted
-                ds[D_T_HIGH] = 0
-                ds[D_T_LAST] = t32
+                ds[D.restarts] += 1  # far behind: the sender restarted
+                ds[D.t_high] = 0
+                ds[D.t_last] = t32
             else:
-                ds[D_LOST] += gap - 1
-        ds[D_HAS_SEQ] = 1
-        ds[D_LAST_SEQ] = seq
-        if t32 < ds[D_T_LAST] and ds[D_T_LAST] - t32 > 0x80000000:
-            ds[D_T_HIGH] += 1 << 32  # the 32-bit microsecond clock wrapped
-        ds[D_T_LAST] = t32
-        ds[D_FRAMES] += 1
+                ds[D.lost] += gap - 1
+        ds[D.has_seq] = 1
+        ds[D.last_seq] = seq
+        if t32 < ds[D.t_last] and ds[D.t_last] - t32 > 0x80000000:
+            ds[D.t_high] += 1 << 32  # the 32-bit microsecond clock wrapped
+        ds[D.t_last] = t32
+        ds[D.frames] += 1
         r = count if rows > 1 else 0
-        meta[r, M_KIND] = kind
-        meta[r, M_FLAGS] = flags
-        meta[r, M_SEQ] = seq
-        meta[r, M_T_US] = ds[D_T_HIGH] + t32
-        meta[r, M_N] = n
+        meta[r, M.kind] = kind
+        meta[r, M.flags] = flags
+        meta[r, M.seq] = seq
+        meta[r, M.t_us] = ds[D.t_high] + t32
+        meta[r, M.n] = n
         for j in range(n):
             p = first + 4 * j
             vals[r, j] = buf[p : p + 4].view(np.float32)[0]
@@ -321,7 +355,7 @@ def _scan(buf, ds, meta, vals, count):  # noqa: C901 (one pass of the byte-level
     if pos:
         for j in range(rest):
             buf[j] = buf[pos + j]
-    ds[D_LEN] = rest
+    ds[D.length] = rest
     return count
 
 
@@ -335,11 +369,11 @@ def feed_into(data, start, buf, ds, meta, vals):
     count = 0
     rows = meta.shape[0]
     while True:
-        have = ds[D_LEN]
+        have = ds[D.length]
         k = min(buf.shape[0] - have, len(data) - start)
         for j in range(k):
             buf[have + j] = data[start + j]
-        ds[D_LEN] = have + k
+        ds[D.length] = have + k
         start += k
         count = _scan(buf, ds, meta, vals, count)
         if start >= len(data) or (rows > 1 and count >= rows):
@@ -355,7 +389,7 @@ class Decoder:
     """Streaming frame decoder: feed it any bytes, take frames out.
 
     The byte-level work is compiled (:func:`feed_into`); its state lives in :attr:`state` (fields
-    ``D_*``) and :attr:`buffer`, which the rig loop's compiled tick reads and advances directly.
+    :data:`DECODER`) and :attr:`buffer`, which the rig loop's compiled tick reads and advances directly.
 
     Parameters
     ----------
@@ -372,9 +406,9 @@ class Decoder:
 
     def __init__(self, kind: int | None = None, n_values: int | None = None, restart_window: int = 1000) -> None:
         self.state = np.zeros(D_SIZE, dtype=np.int64)
-        self.state[D_KIND] = kind or 0
-        self.state[D_N_VALUES] = -1 if n_values is None else n_values
-        self.state[D_WINDOW] = restart_window
+        self.state[D.kind] = kind or 0
+        self.state[D.n_values] = -1 if n_values is None else n_values
+        self.state[D.window] = restart_window
         # whole frames leave at once; what stays is less than one frame, so room never runs out
         self.buffer = np.zeros(4 * frame_size(MAX_VALUES) + READ_MAX, dtype=np.uint8)
         self._meta = np.zeros((self._ROWS, M_SIZE), dtype=np.int64)
@@ -385,14 +419,14 @@ class Decoder:
         """The counters so far (a snapshot)."""
         s = self.state
         return LinkStats(
-            int(s[D_FRAMES]), int(s[D_LOST]), int(s[D_DUPLICATE]), int(s[D_RESTARTS]),
-            int(s[D_BAD_CRC]), int(s[D_BAD_HEADER]), int(s[D_GARBAGE]),
+            int(s[D.frames]), int(s[D.lost]), int(s[D.duplicate]), int(s[D.restarts]),
+            int(s[D.bad_crc]), int(s[D.bad_header]), int(s[D.garbage]),
         )  # fmt: skip
 
     @property
     def bad_in_row(self) -> int:
         """Consecutive bad frames since the last valid one (the host's "bad frames in a row")."""
-        return int(self.state[D_BAD_IN_ROW])
+        return int(self.state[D.bad_in_row])
 
     def feed_newest(self, data: bytes, meta: np.ndarray, vals: np.ndarray) -> int:
         """Decode ``data`` keeping only the newest frame, in one-row ``meta`` / ``vals``; returns the count.

@@ -47,16 +47,10 @@ from risefly.jit import kernel, loop
 from risefly.rig.log import F_CATCHUP, F_NEW, F_STEPPED, STATES
 from risefly.rig.protocol import (
     COMMAND,
-    D_BAD_CRC,
-    D_BAD_HEADER,
-    D_BAD_IN_ROW,
-    D_GARBAGE,
-    D_LOST,
     FLAG_ARMED,
     FLAG_WATCHDOG,
-    M_FLAGS,
-    M_SEQ,
-    M_T_US,
+    D,
+    M,
     encode_into,
     feed_into,
     frame_size,
@@ -196,8 +190,8 @@ class Decoding(NamedTuple):
     """The decoder's arrays, as :func:`risefly.rig.protocol.feed_into` takes them."""
 
     buf: np.ndarray  #: byte buffer (``Decoder.buffer``)
-    state: np.ndarray  #: state (``D_*`` fields, ``Decoder.state``)
-    meta: np.ndarray  #: one-row output: the newest frame's header fields (``M_*``)
+    state: np.ndarray  #: state (:data:`~risefly.rig.protocol.DECODER`, ``Decoder.state``)
+    meta: np.ndarray  #: one-row output: the newest frame's header fields (:data:`~risefly.rig.protocol.FRAME`)
     vals: np.ndarray  #: and its values
 
 
@@ -239,8 +233,8 @@ def _fill_row(row, ist, ds, work, flags, dt):
     row[r.flags] = flags
     row[r.t_ctrl] = (ist[I.k_ctrl] - 1) * dt if stepped else math.nan
     row[r.missed] = ist[I.missed]
-    row[r.bad] = ds[D_BAD_CRC] + ds[D_BAD_HEADER]
-    row[r.lost] = ds[D_LOST]
+    row[r.bad] = ds[D.bad_crc] + ds[D.bad_header]
+    row[r.lost] = ds[D.lost]
     row[r.latency_ns] = 0.0
     row[r.period_err_ns] = 0 if flags & F_CATCHUP else ist[I.perr]
     for i in range(m):
@@ -282,9 +276,9 @@ def rig_tick(tag, data, dec, regs, law, model, um):  # noqa: C901
         if count or ist[I.pending]:
             ist[I.pending] = 0
             ist[I.silent] = 0
-            ist[I.garbage_mark] = ds[D_GARBAGE]
-            ist[I.seq] = meta[0, M_SEQ]
-            ist[I.t_dev] = meta[0, M_T_US]
+            ist[I.garbage_mark] = ds[D.garbage]
+            ist[I.seq] = meta[0, M.seq]
+            ist[I.t_dev] = meta[0, M.t_us]
             flags |= F_NEW
             scale, off = _vec(cfg, ist, I.cfg, CV.m_scale), _vec(cfg, ist, I.cfg, CV.m_off)
             low, high = _vec(cfg, ist, I.cfg, CV.m_low), _vec(cfg, ist, I.cfg, CV.m_high)
@@ -301,11 +295,11 @@ def rig_tick(tag, data, dec, regs, law, model, um):  # noqa: C901
                 ist[I.good] = 0
             elif ist[I.state] == DISARMED:
                 ist[I.good] += 1  # ticks with a fresh valid frame: a burst of buffered frames is one
-            if ist[I.state] == ARMED and meta[0, M_FLAGS] & FLAG_WATCHDOG:
+            if ist[I.state] == ARMED and meta[0, M.flags] & FLAG_WATCHDOG:
                 _fault(ist, FAULT_WATCHDOG)
         else:
             ist[I.silent] += 1
-        bad_run = ds[D_BAD_IN_ROW] + (ds[D_GARBAGE] - ist[I.garbage_mark]) // ist[I.fsize]
+        bad_run = ds[D.bad_in_row] + (ds[D.garbage] - ist[I.garbage_mark]) // ist[I.fsize]
         ist[I.bad_run] = bad_run
         if bad_run >= ist[I.max_bad]:
             _fault(ist, FAULT_BAD_RUN)
