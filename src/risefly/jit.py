@@ -44,6 +44,11 @@ lane = njit(cache=True, nogil=True, error_model="numpy", inline="always", fastma
 exact_helper = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 exact_loop = njit(cache=True, nogil=True, error_model="numpy")
 
+#: Of helpers built at import from declarations (a layout's offsets,
+#: :meth:`risefly.controllers.layout.Layout.index_function`): they have no source file, so they are
+#: not cached on their own, and are inlined at numba's IR level into the cached functions that call them.
+generated_helper = njit(nogil=True, inline="always")
+
 
 def specialisation(dispatcher: Any, *args: Any) -> Any:
     """The compiled ``dispatcher`` for the types of ``args``, compiled or loaded from the cache now.

@@ -78,7 +78,7 @@ def learning_param_fields(q: str) -> tuple[Field, ...]:
     """Parameter fields of the learning feedforward for a feature vector of ``q`` entries."""
     return (
         Field("nb", dim=True, doc="number of blocks of Y"),
-        Field("rows", "nb", "row of Y of each block"),
+        Field("rows", "nb", "row of Y of each block", structure=True),
         Field("Gamma", f"nb*({q})", "diagonal of the learning gain (5.8)/(6.13)"),
         Field("bound", f"nb*({q})", "projection box |psi_hat_i| <= bound_i"),
     )
@@ -87,8 +87,8 @@ def learning_param_fields(q: str) -> tuple[Field, ...]:
 def learning_state_fields(q: str) -> tuple[Field, ...]:
     """State fields of the learning feedforward for a feature vector of ``q`` entries."""
     return (
-        Field("G", f"nb*({q})", "integrated gradient G_k (psi_hat = Proj(Gamma G))"),
-        Field("Xi", "m", "int_0^t Y psi_hat"),
+        Field("G", f"nb*({q})", "integrated gradient G_k (psi_hat = Proj(Gamma G))", integral=True),
+        Field("Xi", "m", "int_0^t Y psi_hat", integral=True),
         Field("f_prev", q, "features of the previous sample"),
         Field("e_prev", "m", "e of the previous sample"),
     )

@@ -29,7 +29,7 @@ SGN, TANH = 0, 1
 PARAMS = Layout(
     "robust_params",
     [
-        Field("mode", doc="0: Sgn(e) (3.17), 1: tanh(k e) (Sec. 3.5)"),
+        Field("mode", doc="0: Sgn(e) (3.17), 1: tanh(k e) (Sec. 3.5)", structure=True),
         Field("tanh_gain", doc="k of tanh(k e)"),
         Field("D", "m", "signs of the SDU decomposition of CB (3.6)"),
         Field("K", "m", "diagonal of K (3.18)"),
@@ -43,8 +43,8 @@ STATE = Layout(
     [
         Field("started", doc="0 before the first sample"),
         Field("e0", "m", "e(0) of (3.16)"),
-        Field("int_e", "m", "int_0^t e (forward-Euler sum of the previous samples)"),
-        Field("Pi", "m", "Pi of (3.17)"),
+        Field("int_e", "m", "int_0^t e (forward-Euler sum of the previous samples)", integral=True),
+        Field("Pi", "m", "Pi of (3.17)", integral=True),
     ],
     mutable=True,
 )
