@@ -40,6 +40,7 @@ from risefly.engine.compiled import SimOptions, build_record
 from risefly.errors import DivergedError, InputError
 from risefly.fdm.jsbsim_plant import DEFAULT_INPUTS, DEFAULT_OUTPUTS, Disturbances, FlightCondition, JSBSimPlant
 from risefly.fdm.linearize import linearize, state_properties
+from risefly.jit import specialisation
 from risefly.models.plant import Plant
 from risefly.record import SimulationRecord
 from risefly.reference import ReferenceModel, first_order_reference
@@ -221,7 +222,15 @@ def fly(
 
 
 def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="numba") -> Flight:
-    from risefly.fdm.sample import anti_windup_fields, flight_sample
+    from risefly.fdm.sample import (
+        REF_SIGNALS,
+        Law,
+        RefModel,
+        SampleBuffers,
+        SampleInputs,
+        anti_windup_fields,
+        flight_sample,
+    )
 
     dt = jsb.dt
     n, m = linear.n, linear.m
@@ -235,7 +244,7 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="n
     xm = reference.x_m0.copy()
     tag, params, state = kind_tag(ctrl.kind), ctrl.params(), ctrl.initial_state()
     reads_ref = bool(ctrl.reads & {"x_m", "x"})
-    ref = np.zeros(3 * n) if reads_ref else np.empty(0)
+    ref = np.zeros(REF_SIGNALS * n) if reads_ref else np.empty(0)
     anti_windup = anti_windup_fields(ctrl)  # by field name: the thesis' robust family
     c_sample = None
     if backend == "c":  # the exported C: reference model, controller, limits and anti-windup
@@ -245,7 +254,17 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="n
     props = state_properties()
     x_trim = np.array([jsb.fdm[p] * s for p, s in props])
     xv = np.zeros(n)
-    u, u_app, ym, e, scratch, saved = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(2 * m)
+    u, u_app, ym, e = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m)
+    law = Law(params=params, state=state, limits=limits, anti_windup=anti_windup)
+    model = RefModel(A=Am, B=Bm, C=C, Ad=Ad, Bd=Bd)
+    out = SampleBuffers(xm=xm, ref=ref, u=u, u_app=u_app, ym=ym, e=e, nxt=np.zeros(n), saved=np.zeros(2 * m))
+    y_k = np.zeros(m)  # the sample's measurement: the bound specialisation below reads arrays of fixed types
+
+    def inputs(k: int) -> SampleInputs:
+        return SampleInputs(t=k * dt, dt=dt, y=y_k, um=um[k], um_prev=um[k - 1] if k else um[0],
+                            xv=xv if reads_ref else ref)  # fmt: skip
+
+    sample: Any = specialisation(flight_sample, tag, law, model, inputs(0), out) if c_sample is None else None
     rows = {k: np.full((N, w), np.nan) for k, w in (("y", m), ("y_m", m), ("u", m), ("u_cmd", m), ("x_m", n), ("x", n))}
     observed: dict[str, list[float]] = {}
     status, failure = "ok", ""
@@ -265,10 +284,8 @@ def _close_loop(jsb, linear, reference, ctrl, spec, D, trim, horizon, backend="n
         if c_sample is not None:
             c_sample.sample(y, um[k], limits, xm, ym, u, u_app)
         else:
-            flight_sample(
-                tag, params, state, t, dt, y, xm, um[k], um[k - 1] if k else um[0], Am, Bm, C, Ad, Bd,
-                ref, xv if reads_ref else ref, limits, anti_windup, u, u_app, ym, e, scratch, saved,
-            )  # fmt: skip
+            y_k[:] = y
+            sample(tag, law, model, inputs(k), out)
         ctrl_s += time.perf_counter() - c0
         rows["y"][k], rows["y_m"][k], rows["u"][k], rows["u_cmd"][k], rows["x"][k] = y, ym, u_app, u, xv
         for key, val in jsb.observe().items():
