@@ -251,11 +251,6 @@ class _LaneWriter:
                 if isinstance(v, ast.Subscript) and isinstance(v.value, ast.Name) and isinstance(v.slice, ast.Slice):
                     base[node.targets[0].id] = v.value.id
 
-        def root(n: str) -> str:
-            while n in base:
-                n = base[n]
-            return n
-
         out: set[str] = set()
         for node in ast.walk(ast.Module(body=self.body, type_ignores=[])):
             t = None
@@ -264,14 +259,14 @@ class _LaneWriter:
             elif isinstance(node, ast.AugAssign):
                 t = node.target
             if isinstance(t, ast.Subscript) and isinstance(t.value, ast.Name):
-                out.add(root(t.value.id))
+                out.add(_root(base, t.value.id))
             if isinstance(node, ast.Call) and is_kernel(self._callee(node)):
                 for a in node.args:
                     for n in ast.walk(a):
                         if isinstance(n, ast.Name) and self.vars.get(n.id, _Var(U)).kind == VA:
-                            out.add(root(n.id))
+                            out.add(_root(base, n.id))
         self._base = base
-        return {n for n in self.vars if self.vars[n].kind == VA and root(n) in out}
+        return {n for n in self.vars if self.vars[n].kind == VA and _root(base, n) in out}
 
     # -- structure: group statements and lane blocks --------------------------------------------
     def _is_procedure_call(self, s: ast.stmt) -> bool:
@@ -328,7 +323,7 @@ class _LaneWriter:
     # -- storage of per-run scalars ---------------------------------------------------------------
     def _storage(self) -> None:
         where: dict[str, set[int]] = {}
-        first_store: dict[str, bool] = {}
+        local_ok: dict[str, bool] = {}
         group_use: set[str] = set()
 
         def visit(items: list[Any]) -> None:
@@ -339,7 +334,7 @@ class _LaneWriter:
                             if self.vars.get(name, _Var(U)).kind != VS:
                                 continue
                             where.setdefault(name, set()).add(id(it))
-                            first_store.setdefault(name, _defined_before_use(it.stmts, name))
+                            local_ok.setdefault(name, _defined_before_use(it.stmts, name))
                 elif isinstance(it, ast.For):
                     visit(it.body)
                 elif isinstance(it, ast.If):
@@ -354,7 +349,7 @@ class _LaneWriter:
             if v.kind != VS or v.storage == "arg":
                 continue
             blocks = where.get(name, set())
-            if len(blocks) <= 1 and name not in group_use and first_store.get(name, False):
+            if len(blocks) <= 1 and name not in group_use and local_ok.get(name, False):
                 v.storage = "local"
             elif self._rematerialisable(name):
                 v.storage = "remat"
@@ -384,10 +379,6 @@ class _LaneWriter:
         return True
 
     # -- emission -------------------------------------------------------------------------------
-    def lane_expr(self, e: ast.expr) -> ast.expr:
-        """``e`` as lane ``ll`` computes it."""
-        return _LaneRewrite(self, lane=True).visit(copy.deepcopy(e))
-
     def uniform_expr(self, e: ast.expr) -> ast.expr:
         """``e`` as the group computes it once (structure fields and offsets from lane 0)."""
         return _LaneRewrite(self, lane=False).visit(copy.deepcopy(e))
