@@ -7,9 +7,10 @@ docs' own law (docs/howto/examples/my_laws.py, a deadzone PI nobody wrote lanes 
 - *generated*: ``Sweep.evaluate`` as risefly runs it, the law's lanes generated from its kernel
   (:mod:`risefly.montecarlo.lanegen`);
 - *lane by lane*: the same batched loop, the law stepped by its kernel once per lane on that lane's
-  column (strided views), i.e. what a law without lanes would cost. It is written here, in the
-  benchmark, and runs in a child process with a cache folder of its own (its machine code has the
-  same type signature as the product's, which it must not replace in the product's cache).
+  column in place (strided views, no copies, the kernel inlined): a good loop for a law without
+  lanes, faster than the fallback the engine used to have (which copied each lane's signals). It is
+  written here, in the benchmark, and runs in a child process with a cache folder of its own (its
+  machine code has the product's type signature, which it must not replace in the product's cache).
 
 Both fly the same draws; their metrics are checked to agree to 1e-12 before times are compared.
 Usage: python benchmarks/bench_lanes.py [--runs 256] [--repeat 3] [--laws robust,pid,...]

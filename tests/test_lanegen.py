@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from registry_util import registry_restored
 from risefly.controllers import CONTROLLERS
 from risefly.controllers.kernel_source import check_subset, kernel_source
 from risefly.errors import InputError
@@ -40,9 +41,17 @@ def user_law(tmp_path_factory):
     (folder / "lanes_user_laws.py").write_text(EXAMPLE.read_text())
     sys.path.insert(0, str(folder))
     try:
-        yield importlib.import_module("lanes_user_laws").DeadzonePI
+        with registry_restored():  # the law registers itself: later tests see the registry as before
+            yield importlib.import_module("lanes_user_laws").DeadzonePI
     finally:
         sys.path.remove(str(folder))
+        sys.modules.pop("lanes_user_laws", None)
+
+
+@pytest.fixture(autouse=True)
+def _laws_of_one_test_restored():
+    with registry_restored():
+        yield
 
 
 def test_a_users_law_runs_batched_equal_to_its_single_runs(user_law, tmp_path):

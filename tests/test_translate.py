@@ -10,6 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
+from registry_util import registry_restored
 from risefly.errors import InputError
 from risefly.export.binding import CController, compiler
 from risefly.export.generator import generate
@@ -96,14 +97,8 @@ class NAME_law(Controller):
 @pytest.fixture(autouse=True)
 def _registry_restored():
     """The test laws register themselves; later tests in this process see the registry as before."""
-    from risefly.controllers import registry
-
-    tables = (registry.CONTROLLERS, registry.KERNELS, registry._KIND_OWNER)
-    saved = [dict(t) for t in tables]
-    yield
-    for table, before in zip(tables, saved, strict=True):
-        table.clear()
-        table.update(before)
+    with registry_restored():
+        yield
 
 
 def _law(tmp_path, monkeypatch, name, source=LAW):

@@ -83,7 +83,8 @@ def test_montecarlo_on_dask_workers_that_import_the_law_by_its_path(law_env, tmp
 
 
 @pytest.mark.slow
-def test_rig_run_flies_the_law_against_the_emulator(law_env, tmp_path, monkeypatch):
+@pytest.mark.parametrize("backend", ["numba", "c"])
+def test_rig_run_flies_the_law_against_the_emulator(law_env, tmp_path, monkeypatch, backend):
     monkeypatch.setenv("PYTHONPATH", law_env["PYTHONPATH"])  # rig_util starts the processes with os.environ
     monkeypatch.syspath_prepend(law_env["PYTHONPATH"].split(os.pathsep)[0])  # and the replay runs here
     monkeypatch.delenv("RISEFLY_CONTROLLERS", raising=False)  # the replay's resolve names the module there: undone
@@ -91,12 +92,25 @@ def test_rig_run_flies_the_law_against_the_emulator(law_env, tmp_path, monkeypat
     emu = Emulator(scen, tmp_path, "--lockstep")  # the law is under test here, not the machine's timing
     log = tmp_path / "run.rflog"
     try:
-        res = run_rig(scen, emu.address, "--lockstep", "--controller", PATH, "--duration", "2", "--log", str(log))
+        res = run_rig(
+            scen,
+            emu.address,
+            "--lockstep",
+            "--controller",
+            PATH,
+            "--duration",
+            "2",
+            "--log",
+            str(log),
+            "--backend",
+            backend,
+        )  # c: the law's kernel translated to C, compiled, stepped by the tick
     finally:
         emu.stop()
     assert res.returncode == 0, res.stderr[-2000:]
     header, data = read_log(log)
     assert header["scenario"]["controller"]["name"] == PATH and data.shape[0] > 0.8 * 2 * 200
+    assert header["backend"] == backend
     assert replay(log)["mismatches"] == 0  # the replay rebuilt the law from its path, bit for bit
 
 

@@ -55,8 +55,8 @@ from risefly.controllers.kernel_source import (
 )
 from risefly.errors import InputError
 
-#: Runs per structure-of-arrays group (measured on the Osprey, robust: 64 lanes 0.36 ms/run, 32 0.47, 8 0.61,
-#: 4 0.66): the generated lane loops' constant trip count.
+#: Runs per structure-of-arrays group, the generated lane loops' constant trip count (the fastest of
+#: 4, 8, 32 and 64 on the Osprey sweep: see the performance page).
 LANES = 64
 
 # value kinds
