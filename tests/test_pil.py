@@ -241,7 +241,7 @@ def _path_without(tmp_path: Path, drop: str) -> str:
     [
         (["twin_rotor_rig"], "qemu-system-arm", "apt-get install qemu-system-arm"),
         (["twin_rotor_rig"], "arm-none-eabi-gcc", "apt-get install gcc-arm-none-eabi"),
-        (["twin_rotor_rig", "--controller", "lqr"], None, "cannot be exported to C; pass --controller"),
+        (["twin_rotor_rig", "--controller", "lqr"], None, "'lqr' cannot be exported to C: it reads the plant state x"),
         (["osprey_high_disturbance"], None, "remove [disturbance]"),
     ],
 )

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -133,6 +134,17 @@ def test_export_translates_the_law_into_strict_c_equal_to_its_kernel(law_env, tm
         proc = subprocess.run(["cc", *flags, "-c", str(src), "-o", str(tmp_path / f"{precision}.o")],
                               capture_output=True, text=True)  # fmt: skip
         assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-gcc") is None,
+                    reason="needs qemu-system-arm and gcc-arm-none-eabi (see the PIL how-to)")  # fmt: skip
+def test_pil_flies_the_translated_law_on_the_emulated_cortex_m4(law_env, tmp_path):
+    env = {**law_env, "RISEFLY_C_CACHE": str(tmp_path / "c")}
+    res = _cli(env, "pil", "twin_rotor_rig", "--controller", PATH, "--duration", "0.5", "--json")
+    assert res.returncode == 0, res.stderr[-2000:]
+    doc = json.loads(res.stdout)
+    assert doc["status"] == "ok" and doc["replay"]["ok"] and max(doc["replay"]["max_rel_diff"].values()) <= 1e-12
 
 
 def test_bad_paths_are_one_line_errors(law_env):

@@ -19,7 +19,7 @@ from pathlib import Path
 from risefly.errors import InputError
 from risefly.export.binding import cache_dir
 from risefly.export.generator import ExportedController, generate
-from risefly.export.layout import LAYOUTS
+from risefly.export.layout import exportable
 from risefly.export.refmodel import refmodel_sources
 from risefly.scenario import Scenario
 
@@ -113,7 +113,8 @@ def build_firmware(sc: Scenario, precision: str = "double", watchdog_ms: int = W
     Parameters
     ----------
     sc : Scenario
-        Its controller must be exportable (:data:`risefly.export.layout.LAYOUTS`).
+        Its controller must be exportable (:func:`risefly.export.layout.exportable`: a shipped
+        exportable law, or a law of one's own).
     precision : {"double", "float"}
         The real type of the exported C (double is software floating point on the M4F).
     watchdog_ms : int
@@ -128,10 +129,9 @@ def build_firmware(sc: Scenario, precision: str = "double", watchdog_ms: int = W
     InputError
         No cross compiler or newlib, a controller that is not exportable, or a build that fails.
     """
-    if sc.controller.name not in LAYOUTS:
-        raise InputError(
-            f"controller {sc.controller.name!r} cannot be exported to C; pass --controller one of {', '.join(LAYOUTS)}"
-        )
+    reason = exportable(sc.controller)
+    if reason is not None:
+        raise InputError(f"{reason}; PIL runs the exported C")
     gcc, size_tool = cross_tools()
     dt = sc.options.dt
     # the fixed name "pil" goes into the generated comments: no scenario text is embedded in the C

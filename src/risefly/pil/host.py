@@ -191,12 +191,11 @@ class FirmwareLink:
 def check_suitable(sc: Scenario) -> None:
     """Raise :class:`InputError` where the scenario cannot run PIL (one line with the fix)."""
     from risefly.export.binding import compiler
-    from risefly.export.layout import LAYOUTS
+    from risefly.export.layout import exportable
 
-    if sc.controller.name not in LAYOUTS:
-        raise InputError(
-            f"controller {sc.controller.name!r} cannot be exported to C; pass --controller one of {', '.join(LAYOUTS)}"
-        )
+    reason = exportable(sc.controller)
+    if reason is not None:
+        raise InputError(f"{reason}; PIL runs the exported C")
     m, nu = sc.plant.m, sc.reference.B_m.shape[1]
     if 2 * m + nu > fr.MAX_VALUES or 3 * m + 4 > fr.MAX_VALUES:
         raise InputError(
