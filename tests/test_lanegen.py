@@ -136,3 +136,25 @@ def test_a_loop_whose_range_differs_between_runs_cannot_run_across_lanes(tmp_pat
     gen = lanegen._Generator()
     with pytest.raises(InputError, match=r"varying_loop_law.py:10: a loop whose range differs between runs"):
         gen.function(kernel_source(mod.step), lanegen.KERNEL_KINDS)
+
+
+def test_a_kernel_that_assigns_its_per_run_argument_is_refused(tmp_path):
+    # in the lanes that argument is the caller's scratch row: an assignment would write the caller's value
+    text = """
+        from risefly.jit import kernel
+
+
+        @kernel
+        def bump(flag, u):
+            flag = flag + 1.0
+            u[0] = flag
+
+
+        def step(params, state, t, dt, e, y, ym, ref, x, u):
+            first = 1.0 * (e[0] > 0.0)
+            bump(first, u)
+            u[1] = first
+    """
+    mod = _module(tmp_path, "assigns_argument_law", text)
+    with pytest.raises(InputError, match=r"assigns_argument_law.py:7: an assignment to the per-run argument 'flag'"):
+        lanegen._Generator().function(kernel_source(mod.step), lanegen.KERNEL_KINDS)

@@ -17,7 +17,7 @@ def test_robustness_scores_equal_single_run_on_the_same_plants(study_id):
     study = next(s for s in load_catalog().studies if s.id == study_id)
     draws = 6
     ticks = []
-    names = list(study.controllers)  # robust runs its law across lanes, the others their kernel lane by lane
+    names = list(study.controllers)  # every law runs across lanes, by the lanes generated from its kernel
     res = robustness_runs(
         study.scenario, names, study.spread, draws, study.seed, ticks.append, study.overrides, study.threshold
     )

@@ -110,6 +110,11 @@ class _LaneWriter:
                 if isinstance(t, ast.Name):
                     self.assign_count[t.id] = self.assign_count.get(t.id, 0) + 1
         self._infer()
+        for node in ast.walk(ast.Module(body=self.body, type_ignores=[])):
+            t = node.targets[0] if isinstance(node, ast.Assign) else getattr(node, "target", None)
+            if isinstance(node, (ast.Assign, ast.AugAssign)) and isinstance(t, ast.Name) and t.id in self.args:
+                if self.vars[t.id].kind == VS:  # it is the caller's scratch row here, not a copy
+                    raise self._refuse(node, f"an assignment to the per-run argument {t.id!r} (assign a local)")
         self.mutable = self._mutable_bases()
         self.items = self._structure(self.body)
         self.rows = 0
@@ -351,7 +356,7 @@ class _LaneWriter:
             blocks = where.get(name, set())
             if len(blocks) <= 1 and name not in group_use and local_ok.get(name, False):
                 v.storage = "local"
-            elif self._rematerialisable(name):
+            elif name not in group_use and self._rematerialisable(name):  # a kernel's argument needs a row
                 v.storage = "remat"
             else:
                 v.storage, v.row = "row", self.rows
