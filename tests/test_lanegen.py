@@ -158,3 +158,21 @@ def test_a_kernel_that_assigns_its_per_run_argument_is_refused(tmp_path):
     mod = _module(tmp_path, "assigns_argument_law", text)
     with pytest.raises(InputError, match=r"assigns_argument_law.py:7: an assignment to the per-run argument 'flag'"):
         lanegen._Generator().function(kernel_source(mod.step), lanegen.KERNEL_KINDS)
+
+
+def test_a_value_chosen_under_a_per_run_condition_is_per_run(tmp_path):
+    # k is a constant in each branch, but which constant depends on the run: it must not be read from one lane
+    text = """
+        def step(params, state, t, dt, e, y, ym, ref, x, u):
+            if e[0] > 0.0:
+                k = 1.0
+            else:
+                k = 2.0
+            for i in range(e.shape[0]):
+                u[i] = k * e[i]
+    """
+    mod = _module(tmp_path, "controlled_value_law", text)
+    gen = lanegen._Generator()
+    gen.function(kernel_source(mod.step), lanegen.KERNEL_KINDS)
+    code = "\n".join("\n".join(fn) for fn in gen.code)
+    assert "scr[0, ll] = 1.0" in code and "u[i, ll] = scr[0, ll] * e[i, ll]" in code, code

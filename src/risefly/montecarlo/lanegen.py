@@ -205,6 +205,10 @@ class _LaneWriter:
         """Kinds of the local names, to a fixed point (a name per-run anywhere is per-run everywhere)."""
         for _ in range(50):
             changed = False
+            # an assignment under a per-run condition makes a per-run value, whatever it assigns
+            controlled = {id(n) for s in ast.walk(ast.Module(body=self.body, type_ignores=[]))
+                          if isinstance(s, ast.If) and self._kind_or_uniform(s.test) == VS
+                          for n in ast.walk(s) if isinstance(n, (ast.Assign, ast.AugAssign))}  # fmt: skip
             for node in ast.walk(ast.Module(body=self.body, type_ignores=[])):
                 if isinstance(node, ast.For) and isinstance(node.target, ast.Name):
                     if node.target.id not in self.vars:
@@ -218,6 +222,10 @@ class _LaneWriter:
                     continue
                 k = self.kind(node.value)
                 if isinstance(node, ast.AugAssign) and t.id in self.vars and self.vars[t.id].kind == VS:
+                    k = VS
+                if id(node) in controlled:
+                    if k not in (U, VS):
+                        raise self._refuse(node, f"{t.id!r}, a {k}, assigned under a per-run condition")
                     k = VS
                 old = self.vars.get(t.id)
                 layout = self._layout_of(node.value) if k == IDX else None
@@ -236,6 +244,13 @@ class _LaneWriter:
         for name, v in self.vars.items():
             if v.kind == VS and name not in self.args:
                 v.is_int = self._is_int(name)
+
+    def _kind_or_uniform(self, e: ast.expr) -> str:
+        """:meth:`kind`, with the names not yet inferred taken as uniform (during inference)."""
+        try:
+            return self.kind(e)
+        except InputError:
+            return U
 
     def _layout_of(self, call: ast.expr) -> Any:
         return index_layout(self._callee(call)) if isinstance(call, ast.Call) else None
