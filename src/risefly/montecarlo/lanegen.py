@@ -130,6 +130,9 @@ class _LaneWriter:
                 tgt, val = s.targets[0], s.value
                 if not isinstance(val, ast.Tuple) or len(val.elts) != len(tgt.elts):
                     raise self._refuse(s, "a tuple assignment from something other than a tuple of the same length")
+                targets = {n.id for n in ast.walk(tgt) if isinstance(n, ast.Name)}
+                if targets & {n.id for n in ast.walk(val) if isinstance(n, ast.Name)}:  # a, b = b, a
+                    raise self._refuse(s, "a tuple assignment whose values read its targets")
                 for t, v in zip(tgt.elts, val.elts, strict=True):
                     out.append(ast.copy_location(ast.Assign(targets=[t], value=v), s))
                 continue
