@@ -9,13 +9,16 @@ operations (so a double build agrees with the kernel to rounding).
 
 The kernel subset
 -----------------
+The subset of :mod:`risefly.controllers.kernel_source` (:func:`~risefly.controllers.kernel_source.check_subset`
+runs first, so the batched lanes and the C accept the same kernels), and within it what C needs:
+
 - assignments to scalar locals, ``+= -= *= /=``, tuple assignments of as many values;
 - ``for`` over ``range(a[, b[, step]])`` with sizes or integers, and over a module-level tuple
-  of constants (unrolled, ``for bit, factor in TABLE`` too); ``if``/``elif``/``else``; ``break``,
-  ``continue``; ``return`` of one scalar (helpers) or of nothing;
+  of constants (unrolled, ``for bit, factor in TABLE`` too); ``if``/``elif``/``else``;
+  ``return`` of one scalar (helpers) or of nothing;
 - arithmetic ``+ - * / **``, ``//`` and ``%`` of sizes, comparisons (one operator), ``and``,
   ``or``, ``not``, ``x if c else y``; ``min``/``max`` of two values, ``abs``, ``int``,
-  ``float``, ``len``, ``.shape[0]``; the ``math``/NumPy scalar functions of :data:`LIBM`;
+  ``float``, ``.shape[0]``; the ``math``/NumPy scalar functions of :data:`LIBM`;
 - integer and float constants of the kernel or of its module's globals;
 - fields read through the layout's offsets: ``P = robust_params_at(params, m)``,
   ``params[P.K + i]``, ``state[S.started]``, and views of fields ``G = state[S.G : S.G + p]``;
