@@ -136,6 +136,7 @@ def check_subset(ks: KernelSource) -> None:
     fn = ks.tree
     if fn.args.vararg or fn.args.kwarg or fn.args.kwonlyargs or fn.args.defaults or fn.args.posonlyargs:
         raise _refuse(ks, fn, "a default, *args or keyword-only argument")
+    assigned = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
     for node in (n for stmt in fn.body for n in ast.walk(stmt)):
         if isinstance(node, ast.stmt):
             if not isinstance(node, _STATEMENTS):
@@ -160,7 +161,7 @@ def check_subset(ks: KernelSource) -> None:
         if isinstance(node, ast.Attribute):
             _check_attribute(ks, node)
         if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
-            _check_name(ks, node)
+            _check_name(ks, node, assigned)
 
 
 def _check_loop(ks: KernelSource, node: ast.For) -> None:
@@ -202,8 +203,7 @@ def _check_attribute(ks: KernelSource, node: ast.Attribute) -> None:
     raise _refuse(ks, node, f"the attribute {ast.unparse(node)}")
 
 
-def _check_name(ks: KernelSource, node: ast.Name) -> None:
-    assigned = {n.id for n in ast.walk(ks.tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+def _check_name(ks: KernelSource, node: ast.Name, assigned: set[str]) -> None:
     if node.id in assigned or node.id in ks.args or node.id in BUILTINS:
         return
     obj = ks.resolve(node.id)

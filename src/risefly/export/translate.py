@@ -410,13 +410,20 @@ def _where(fn: Any) -> tuple[str, int]:
     return os.path.basename(path), first
 
 
+def _where_prefix(fn: Any) -> str:
+    """``"kernel FILE:LINE: "``, the start of an error message about ``fn`` (its source read once)."""
+    file, first = _where(fn)
+    return f"kernel {file}:{first}: "
+
+
 class _FunctionTranslator:
     """Translates one Python kernel function (one specialisation) into one C function."""
 
     def __init__(self, ctx: _FileContext, fn: Any, cname: str, bindings: list[Any], top: bool) -> None:
         self.ctx, self.fn, self.cname, self.top = ctx, fn, cname, top
-        check_subset(kernel_source(fn))  # the subset the lanes take too; C's own limits are checked below
-        self.file, first = _where(fn)
+        ks = kernel_source(fn)
+        check_subset(ks)  # the subset the lanes take too; C's own limits are checked below
+        self.file, first = os.path.basename(ks.filename), ks.first_line
         src = textwrap.dedent(inspect.getsource(fn))
         tree = ast.parse(src)
         ast.increment_lineno(tree, first - 1)
@@ -1563,7 +1570,7 @@ def _specialise(ctx: _FileContext, dispatcher: Any, args: list[Any], node: ast.A
     if key in ctx.specs:
         spec = ctx.specs[key][1]
         return spec.cname, spec
-    base = c_identifier(fn.__name__, f"kernel {_where(fn)[0]}:{_where(fn)[1]}: ")
+    base = c_identifier(fn.__name__, _where_prefix(fn))
     cname = base
     k = 2
     while cname in ctx.names:
@@ -1656,7 +1663,7 @@ def translate(
         None,  # x
         Array("", False, m),  # u
     ]
-    base = c_identifier(fn.__name__, f"kernel {_where(fn)[0]}:{_where(fn)[1]}: ")
+    base = c_identifier(fn.__name__, _where_prefix(fn))
     ctx.names.add(base)
     tr = _FunctionTranslator(ctx, fn, base, bindings, top=True)
     ctx.stack.append(fn)
