@@ -165,16 +165,18 @@ def _derivative(x, xm, d_g, u, row, t, plant, reference, dist, dx, dxm, given, x
     nl_state, nl_of, nl_fun, nl_coef = nl
     for k in range(nl_coef.shape[0]):
         dx[nl_state[k]] += nl_coef[k] * _nl(nl_fun[k], x[nl_of[k]])
-    ddg = 0.0
+    # every array is read on every path: numba releases an array after its last read, and a last
+    # read inside a branch left a reference count increment and decrement per call (atomic
+    # operations) that LLVM could not pair and remove
     gvec, gpar = gust
-    if gust_on:
-        H = gpar[2]
-        if d_g >= 0.0 and d_g <= 2.0 * H:
-            shape = gpar[1] / (2.0 * gpar[3]) * (1.0 - np.cos(np.pi * d_g / H))
-            for i in range(n):
-                dx[i] += shape * gvec[i]
-        if t >= gpar[4]:
-            ddg = gpar[6] + x[int(gpar[5])]
+    U_ds, H, V0, onset = gpar[1], gpar[2], gpar[3], gpar[4]
+    airspeed = gpar[6] + x[int(gpar[5])]
+    shape = 0.0
+    if gust_on and d_g >= 0.0 and d_g <= 2.0 * H:
+        shape = U_ds / (2.0 * V0) * (1.0 - np.cos(np.pi * d_g / H))
+    for i in range(n):
+        dx[i] += shape * gvec[i]
+    ddg = airspeed if gust_on and t >= onset else 0.0
     if dist is not None:
         dvec, dpar = dist
         if t >= dpar[0] and t < dpar[1]:
