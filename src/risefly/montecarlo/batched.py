@@ -46,7 +46,7 @@ from risefly.engine.kernel import (
     _row_of,
     run_loop,
 )
-from risefly.jit import FAST, exact_helper, lane, loop
+from risefly.jit import FAST, exact_helper, kernel, lane, loop
 from risefly.montecarlo.lanegen import LANES, lanes_for
 from risefly.noise import noise_sample
 
@@ -95,9 +95,13 @@ def _sin_poly(x, shift):
     return out
 
 
-@loop
+@kernel
 def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, dx, ddg, L):
-    """Dx = A x + B u + f(x) + gust + bias for every lane; ddg = d_g' (all arrays (., L))."""
+    """Dx = A x + B u + f(x) + gust + bias for every lane; ddg = d_g' (all arrays (., L)).
+
+    A kernel, inlined at its five call sites: called, it cost the reference counting of its array
+    arguments at every stage of every sample (4 % of a robust Osprey batch, measured).
+    """
     n = xs.shape[0]
     for i in range(n):
         for ll in range(L):
