@@ -31,6 +31,28 @@ def test_streamed_metrics_equal_the_record_metrics(name):
         assert b[key] == pytest.approx(val, rel=1e-12, abs=1e-300), key
 
 
+@pytest.mark.parametrize("chunk", [7, 300, 5121])
+def test_streamed_metrics_in_chunks_that_straddle_blocks_and_the_ring(monkeypatch, chunk):
+    """The loop folds e, u, y_m in blocks of BLOCK samples, at the ring's end and at every return."""
+    sc = load_scenario("osprey", {"horizon": 6.0})
+    full = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
+    monkeypatch.setattr(engine_compiled, "CHUNK_SAMPLES", chunk)
+    none = simulate(sc.plant, sc.controller, sc.reference, sc.x0, replace(sc.options, record=False))
+    a, b = _flat(compute_metrics(full, Q=2.0, R=0.5)), _flat(compute_metrics(none, Q=2.0, R=0.5))
+    for key, val in a.items():
+        assert b[key] == pytest.approx(val, rel=1e-12, abs=1e-300), key
+
+
+def test_streamed_metrics_of_a_diverged_run_cover_its_samples():
+    sc = load_scenario("osprey", {"dt": 0.005})
+    full = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)
+    none = simulate(sc.plant, sc.controller, sc.reference, sc.x0, replace(sc.options, record=False))
+    assert full.status == none.status == "diverged" and none.meta["samples"] == full.t.size
+    a, b = _flat(compute_metrics(full)), _flat(compute_metrics(none))
+    for key, val in a.items():
+        assert b[key] == pytest.approx(val, rel=1e-12, abs=1e-300), key
+
+
 def test_decimated_record_holds_every_kth_sample_and_all_sample_metrics():
     sc = load_scenario("twin_rotor", {"horizon": 3.0})
     full = simulate(sc.plant, sc.controller, sc.reference, sc.x0, sc.options)

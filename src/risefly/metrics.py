@@ -200,10 +200,11 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
 def _from_stream(rec: SimulationRecord, Q: object, R: object, ss_window: float) -> Metrics:
     """The same metrics from the accumulators streamed in the loop (every sample, any record).
 
-    Sums in sample order (NumPy sums pairwise, so the two agree to rounding, about 1e-13
-    relative); standard deviations by Welford's update; J = dt/2 (tr(Q See) + tr(R Suu)) with
-    See, Suu the sums of e e^T, u u^T, so any weights apply afterwards; the steady-state window
-    from the ring of the last samples' |e|, selected exactly as the record's ``tail`` below.
+    Sums by blocks of samples (NumPy sums pairwise, so the two agree to rounding, about 1e-13
+    relative); means and squared deviations by blocks combined pairwise (Chan, Golub and LeVeque);
+    J = dt/2 (tr(Q See) + tr(R Suu)) with See, Suu the sums of e e^T, u u^T, so any weights apply
+    afterwards; the steady-state window from the ring of the last samples' e, selected exactly as
+    the record's ``tail`` below.
     """
     st = rec.stream
     N, dt = st["count"], st["dt"]
@@ -211,7 +212,7 @@ def _from_stream(rec: SimulationRecord, Q: object, R: object, ss_window: float) 
     Qm = _weights(Q, m, "Q")
     Rm = _weights(R, len(rec.inputs), "R")
     t_last = (N - 1) * dt
-    ring_t, ring_e = st["ring_t"], st["ring_abs_e"]
+    ring_t, ring_e = st["ring_t"], st["ring_e"]
     tail = ring_t >= t_last - ss_window + 0.5 * dt
     if not tail.any():
         tail = ring_t == t_last
@@ -223,7 +224,7 @@ def _from_stream(rec: SimulationRecord, Q: object, R: object, ss_window: float) 
     J = 0.5 * dt * float(np.sum(Qm * See) + np.sum(Rm * Suu))
     return Metrics(
         rms_error=per(rec.outputs, np.sqrt(st["e_sq"] / N)),
-        ss_error=per(rec.outputs, np.mean(ring_e[tail], axis=0)),
+        ss_error=per(rec.outputs, np.mean(np.abs(ring_e[:, tail]), axis=1)),
         std_error=per(rec.outputs, np.sqrt(st["e_m2"] / N)),
         mse=per(rec.outputs, st["e_sq"] / N),
         rms_reference=per(rec.outputs, np.sqrt(st["ym_sq"] / N)),

@@ -16,6 +16,7 @@ from risefly.controllers.base import Controller
 from risefly.controllers.dispatch import kind_tag
 from risefly.disturbances import Disturbance
 from risefly.engine.kernel import (
+    BLOCK,
     RECORD_ROW,
     STREAM,
     LoopLaw,
@@ -266,11 +267,13 @@ def simulate(
     tag, params, second = kind_tag(controller.kind), controller.params(), controller.reads_second_derivative
     per = opt.rows_per_sample
     ring = int(math.ceil(SS_WINDOW_S / opt.dt)) + 2  # the steady-state window's samples, and a margin
+    ring = -(-ring // BLOCK) * BLOCK  # whole blocks (engine.kernel._fold)
 
     def new_stream() -> tuple | None:
         if not opt.streams:
             return None
-        return (np.zeros(STREAM.size({"m": m})), np.full(ring, -np.inf), np.zeros((ring, m)), opt.dt)
+        acc, block = np.zeros(STREAM.size({"m": m})), np.zeros((3 * m, BLOCK))
+        return (acc, np.full(ring, -np.inf), np.zeros((m, ring)), block, opt.dt)
 
     def options_for(k0, k1, base):
         """The options argument of samples k0..k1, u_m row r at table row r - base."""
@@ -334,7 +337,7 @@ def simulate(
         rec.failure = (f"interrupted by {signal} at t = {(count - 1) * opt.dt:.6g} s of {opt.horizon:g} s: "
                        f"the results cover the {count} samples run until then")  # fmt: skip
     if stream is not None:
-        acc, ring_t, ring_e, _ = stream
+        acc, ring_t, ring_e, _, _ = stream
         rec.stream = {"count": count, "dt": opt.dt, **STREAM.unpack(acc, {"m": m})._asdict(),
-                      "ring_t": ring_t, "ring_abs_e": ring_e}  # fmt: skip
+                      "ring_t": ring_t, "ring_e": ring_e}  # fmt: skip
     return rec

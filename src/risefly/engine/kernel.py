@@ -196,12 +196,12 @@ TINY = 1e-250
 STREAM = Layout(
     "stream",
     [
-        Field("e_mean", "m", "running mean of e (Welford)"),
-        Field("e_m2", "m", "running sum of squared deviations of e (Welford)"),
+        Field("e_mean", "m", "mean of e"),
+        Field("e_m2", "m", "sum of squared deviations of e from its mean"),
         Field("e_sq", "m", "sum of e^2"),
         Field("ym_sq", "m", "sum of y_m^2"),
-        Field("u_mean", "m", "running mean of u (Welford)"),
-        Field("u_m2", "m", "running sum of squared deviations of u (Welford)"),
+        Field("u_mean", "m", "mean of u"),
+        Field("u_m2", "m", "sum of squared deviations of u from its mean"),
         Field("u_sq", "m", "sum of u^2"),
         Field("See", "m*m", "sum of e e^T (J for any Q afterwards)"),
         Field("Suu", "m*m", "sum of u u^T (J for any R afterwards)"),
@@ -209,6 +209,9 @@ STREAM = Layout(
     mutable=True,
 )
 _stream_at = STREAM.index_function()
+
+#: Samples per block of the streamed metrics (:func:`_fold`); the ring's length is a multiple of it.
+BLOCK = 256
 
 
 @kernel
@@ -219,31 +222,74 @@ def _flush_tiny(v):
 
 
 @kernel
-def _accumulate(stream, k, e, ym, u):
-    """Add sample k to the streaming metrics: ``stream`` = (acc, ring_t, ring_abs_e, dt)."""
-    acc, ring_t, ring_e, dt = stream
+def _keep(stream, slot, col, k, e, ym, u):
+    """Keep sample k for the streamed metrics: e in ring column ``slot``, e, u and y_m in block column ``col``.
+
+    ``stream`` = (acc, ring_t, ring_e, block, dt): :data:`STREAM` accumulators, the time and e of
+    the last ``ring_e.shape[1]`` samples (the steady-state window), and e, u, y_m (rows) of the
+    samples not yet folded in.
+    """
+    acc, ring_t, ring_e, block, dt = stream
     m = e.shape[0]
-    S = _stream_at(acc, m)
-    inv = 1.0 / (k + 1.0)
-    for i in range(m):
-        ei = e[i]
-        d = ei - acc[S.e_mean + i]
-        acc[S.e_mean + i] += d * inv
-        acc[S.e_m2 + i] += d * (ei - acc[S.e_mean + i])
-        acc[S.e_sq + i] += ei * ei
-        acc[S.ym_sq + i] += ym[i] * ym[i]
-        ui = u[i]
-        d = ui - acc[S.u_mean + i]
-        acc[S.u_mean + i] += d * inv
-        acc[S.u_m2 + i] += d * (ui - acc[S.u_mean + i])
-        acc[S.u_sq + i] += ui * ui
-        for j in range(m):
-            acc[S.See + i * m + j] += ei * e[j]
-            acc[S.Suu + i * m + j] += ui * u[j]
-    slot = k % ring_t.shape[0]
     ring_t[slot] = k * dt
     for i in range(m):
-        ring_e[slot, i] = abs(e[i])
+        ring_e[i, slot] = e[i]
+        block[i, col] = e[i]
+        block[m + i, col] = u[i]
+        block[2 * m + i, col] = ym[i]
+
+
+@kernel
+def _fold_channel(acc, mean_at, m2_at, sq_at, block, row, nb, count):
+    """Fold ``block[row, :nb]`` into a mean, squared deviations and sum of squares.
+
+    Chan, Golub and LeVeque's pairwise update: the block's own mean and squared deviations (two
+    passes), then mean += d nb / n, M2 += M2_b + d^2 n_a nb / n with d the difference of the means;
+    no E[c^2] - E[c]^2 cancellation, and the block sums vectorise.
+    """
+    s = 0.0
+    for r in range(nb):
+        s += block[row, r]
+    mb = s / nb
+    d2 = 0.0
+    sq = 0.0
+    for r in range(nb):
+        c = block[row, r]
+        d2 += (c - mb) * (c - mb)
+        sq += c * c
+    na = count - nb
+    d = mb - acc[mean_at]
+    acc[mean_at] += d * (nb / count)
+    acc[m2_at] += d2 + d * d * (na * (nb / count))
+    acc[sq_at] += sq
+
+
+@kernel
+def _fold(stream, nb, count):
+    """Fold the ``nb`` kept samples (block columns 0..nb-1) into the accumulators.
+
+    ``count``: the samples folded in after this one, these included. The block starts at column
+    0 and is indexed by loop counters only: an offset in the index would keep numba's
+    negative-index test per element, and the sums would not vectorise (measured).
+    """
+    acc, ring_t, ring_e, block, dt = stream
+    m = ring_e.shape[0]
+    S = _stream_at(acc, m)
+    for i in range(m):
+        _fold_channel(acc, S.e_mean + i, S.e_m2 + i, S.e_sq + i, block, i, nb, count)
+        _fold_channel(acc, S.u_mean + i, S.u_m2 + i, S.u_sq + i, block, m + i, nb, count)
+        sq = 0.0
+        for r in range(nb):
+            sq += block[2 * m + i, r] * block[2 * m + i, r]
+        acc[S.ym_sq + i] += sq
+        for j in range(m):
+            see = 0.0
+            suu = 0.0
+            for r in range(nb):
+                see += block[i, r] * block[j, r]
+                suu += block[m + i, r] * block[m + j, r]
+            acc[S.See + i * m + j] += see
+            acc[S.Suu + i * m + j] += suu
 
 
 @loop
@@ -268,8 +314,10 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     - ``R`` the record: row k // every is :data:`RECORD_ROW` at t_k = k dt for k a multiple of
       ``every`` (one buffer written sequentially: separate record arrays share page offsets and
       stall on 4K aliasing); no rows, no record;
-    - ``stream`` None (type-level) or (acc, ring_t, ring_abs_e, dt): :data:`STREAM` accumulators
-      and the ring of the last samples' |e| for the steady-state window (:func:`_accumulate`);
+    - ``stream`` None (type-level) or (acc, ring_t, ring_e, block, dt) (:func:`_keep`): the loop
+      keeps e, u and y_m per sample and folds them into the :data:`STREAM` accumulators every
+      :data:`BLOCK` samples and on return (:func:`_fold`); a store per signal is what a sample
+      costs, and the block sums vectorise. Sample k sits in ring column k % ring_e.shape[1];
     - ``carry`` = [x (n), x_m (n), u (m), d_g]: the loop's state, read at k0, written on return,
       so that a long run goes in chunks (u_m table and memory bounded) with the same bits.
 
@@ -349,6 +397,9 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     signal = -1
     next_rec = ((k0 + every - 1) // every) * every  # the first recorded sample of this chunk
     row = next_rec // every  # its record row, then counted: k // every per sample cost an integer division
+    ring_n = 1 if stream is None else stream[2].shape[1]
+    slot = k0 % ring_n  # ring column of sample k, counted
+    pending = 0  # samples kept but not yet folded
     k = k0
     while k <= k1:
         t = k * dt
@@ -387,7 +438,12 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
             row += 1
             next_rec += every
         if stream is not None:
-            _accumulate(stream, k, e, ym, u)
+            _keep(stream, slot, pending, k, e, ym, u)
+            pending += 1
+            if pending == BLOCK or slot == ring_n - 1:  # a block never wraps around the ring
+                _fold(stream, pending, k + 1)
+                pending = 0
+            slot = 0 if slot == ring_n - 1 else slot + 1
         for i in range(m):
             if status == 0 and not (abs(ucmd[i]) <= bound):
                 status, signal = 2, i
@@ -438,6 +494,9 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
         if status != 0:
             break
         k += 1
+    count = min(k, k1) + 1
+    if stream is not None and pending > 0:
+        _fold(stream, pending, count)
     for i in range(n):
         carry[i] = x[i]
         carry[n + i] = xm[i]
@@ -446,4 +505,4 @@ def run_loop(plant, dist, reference, controller, signals, options, R, stream, ca
     carry[2 * n + m] = d_g
     for i in range(ns):
         cstate[i] = cs[i]
-    return min(k, k1) + 1, status, signal
+    return count, status, signal

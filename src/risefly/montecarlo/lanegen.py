@@ -699,7 +699,7 @@ class LaneModule:
 
     @property
     def function(self) -> Any:
-        """The entry kernel ``lanes_<name>(params, state, t, dt, e, y, ym, ref, x, u, scr)`` (compiled code calls it)."""
+        """The entry kernel ``lanes_<name>(params, state, t, dt, e, y, ym, ref, x, u, scr)``, for compiled code."""
         return getattr(self.module, self.entry)
 
     @property
