@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from risefly.blockstats import BLOCK, fold_signal
 from risefly.errors import InputError
 from risefly.jit import loop
 from risefly.record import SimulationRecord
@@ -136,10 +137,11 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
     ``out`` receives, per channel c of e = y - y_m (3.2), then of u: sum c^2 [p + q] for
     (7.2)-(7.3), mean c [p + q], sum (c - mean c)^2 [p + q] for (7.4)-(7.5); then sum y_m^2 [p],
     sum |e| over the samples where ``tail`` [p], and sum_k e_k^T Q e_k + u_k^T R u_k of (4.7)-(4.8)
-    [1]. One pass, sample by sample (the record's rows), means and squared deviations by
-    Welford's update as the engine streams them: no E[c^2] - E[c]^2 cancellation. The diagonal
-    of Q and R weighs the sums of squares; the off-diagonal products are summed per sample only
-    when some off-diagonal weight is non-zero.
+    [1]. The engine's algorithm (:func:`risefly.blockstats.fold_signal`): the record's rows
+    are copied by blocks of :data:`~risefly.blockstats.BLOCK` samples into signal-major rows,
+    whose sums vectorise; means and squared deviations are combined block by block (Chan, Golub
+    and LeVeque), so no E[c^2] - E[c]^2 cancellation. The diagonal of Q and R weighs the sums of
+    squares; the off-diagonal products are summed only when some off-diagonal weight is non-zero.
     """
     N, p = y.shape
     q = u.shape[1]
@@ -151,49 +153,53 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
     for i in range(q):
         for j in range(q):
             cross = cross or (i != j and R[i, j] != 0.0)
-    # local accumulators, not ``out``: LLVM then knows that the record's loads do not alias them
-    mean = np.zeros(c)
-    m2 = np.zeros(c)
-    sq = np.zeros(c)
+    # rows: e (p), u (q), y_m (p), the tail mask; local accumulators in ``out``'s order
+    blk = np.empty((c + p + 1, BLOCK))
+    acc = np.zeros(3 * c)
     ym_sq = np.zeros(p)
     tail_abs = np.zeros(p)
     J = 0.0
-    for k in range(N):
-        inv = 1.0 / (k + 1.0)
-        in_tail = tail[k]
-        for i in range(p):
-            r = y_m[k, i]
-            v = y[k, i] - r
-            d = v - mean[i]
-            mean[i] += d * inv
-            m2[i] += d * (v - mean[i])
-            sq[i] += v * v
-            ym_sq[i] += r * r
-            if in_tail:
-                tail_abs[i] += abs(v)
-        for i in range(q):
-            v = u[k, i]
-            d = v - mean[p + i]
-            mean[p + i] += d * inv
-            m2[p + i] += d * (v - mean[p + i])
-            sq[p + i] += v * v
-        if cross:
+    for k0 in range(0, N, BLOCK):
+        nb = min(BLOCK, N - k0)
+        for r in range(nb):
+            k = k0 + r
             for i in range(p):
-                for j in range(i):
-                    J += (Q[i, j] + Q[j, i]) * (y[k, i] - y_m[k, i]) * (y[k, j] - y_m[k, j])
+                blk[i, r] = y[k, i] - y_m[k, i]
+                blk[c + i, r] = y_m[k, i]
             for i in range(q):
+                blk[p + i, r] = u[k, i]
+            blk[c + p, r] = 1.0 if tail[k] else 0.0
+        for ch in range(c):
+            fold_signal(acc, c + ch, 2 * c + ch, ch, blk, ch, nb, k0 + nb)
+        for i in range(p):
+            s2 = 0.0
+            sa = 0.0
+            for r in range(nb):
+                s2 += blk[c + i, r] * blk[c + i, r]
+                sa += blk[c + p, r] * abs(blk[i, r])
+            ym_sq[i] += s2
+            tail_abs[i] += sa
+        if cross:
+            for i in range(c):
                 for j in range(i):
-                    J += (R[i, j] + R[j, i]) * u[k, i] * u[k, j]
+                    w = 0.0
+                    if i < p:
+                        w = Q[i, j] + Q[j, i]
+                    elif j >= p:
+                        w = R[i - p, j - p] + R[j - p, i - p]
+                    if w != 0.0:
+                        s2 = 0.0
+                        for r in range(nb):
+                            s2 += blk[i, r] * blk[j, r]
+                        J += w * s2
     for i in range(p):
-        J += Q[i, i] * sq[i]
+        J += Q[i, i] * acc[i]
         out[3 * c + i] = ym_sq[i]
         out[3 * c + p + i] = tail_abs[i]
     for i in range(q):
-        J += R[i, i] * sq[p + i]
-    for i in range(c):
-        out[i] = sq[i]
-        out[c + i] = mean[i]
-        out[2 * c + i] = m2[i]
+        J += R[i, i] * acc[p + i]
+    for i in range(3 * c):
+        out[i] = acc[i]
     out[3 * c + 2 * p] = J
 
 

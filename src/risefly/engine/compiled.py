@@ -12,11 +12,11 @@ from typing import TextIO
 import numpy as np
 
 from risefly.actuators import ActuatorLimits
+from risefly.blockstats import BLOCK
 from risefly.controllers.base import Controller
 from risefly.controllers.dispatch import kind_tag
 from risefly.disturbances import Disturbance
 from risefly.engine.kernel import (
-    BLOCK,
     RECORD_ROW,
     STREAM,
     LoopLaw,

@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from risefly.blockstats import BLOCK, fold_signal
 from risefly.controllers.dispatch import controller_step
 from risefly.controllers.layout import Field, Layout
 from risefly.jit import kernel, loop
@@ -210,9 +211,6 @@ STREAM = Layout(
 )
 _stream_at = STREAM.index_function()
 
-#: Samples per block of the streamed metrics (:func:`_fold`); the ring's length is a multiple of it.
-BLOCK = 256
-
 
 @kernel
 def _flush_tiny(v):
@@ -240,31 +238,6 @@ def _keep(stream, slot, col, k, e, ym, u):
 
 
 @kernel
-def _fold_channel(acc, mean_at, m2_at, sq_at, block, row, nb, count):
-    """Fold ``block[row, :nb]`` into a mean, squared deviations and sum of squares.
-
-    Chan, Golub and LeVeque's pairwise update: the block's own mean and squared deviations (two
-    passes), then mean += d nb / n, M2 += M2_b + d^2 n_a nb / n with d the difference of the means;
-    no E[c^2] - E[c]^2 cancellation, and the block sums vectorise.
-    """
-    s = 0.0
-    for r in range(nb):
-        s += block[row, r]
-    mb = s / nb
-    d2 = 0.0
-    sq = 0.0
-    for r in range(nb):
-        c = block[row, r]
-        d2 += (c - mb) * (c - mb)
-        sq += c * c
-    na = count - nb
-    d = mb - acc[mean_at]
-    acc[mean_at] += d * (nb / count)
-    acc[m2_at] += d2 + d * d * (na * (nb / count))
-    acc[sq_at] += sq
-
-
-@kernel
 def _fold(stream, nb, count):
     """Fold the ``nb`` kept samples (block columns 0..nb-1) into the accumulators.
 
@@ -276,8 +249,8 @@ def _fold(stream, nb, count):
     m = ring_e.shape[0]
     S = _stream_at(acc, m)
     for i in range(m):
-        _fold_channel(acc, S.e_mean + i, S.e_m2 + i, S.e_sq + i, block, i, nb, count)
-        _fold_channel(acc, S.u_mean + i, S.u_m2 + i, S.u_sq + i, block, m + i, nb, count)
+        fold_signal(acc, S.e_mean + i, S.e_m2 + i, S.e_sq + i, block, i, nb, count)
+        fold_signal(acc, S.u_mean + i, S.u_m2 + i, S.u_sq + i, block, m + i, nb, count)
         sq = 0.0
         for r in range(nb):
             sq += block[2 * m + i, r] * block[2 * m + i, r]
