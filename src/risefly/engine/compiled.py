@@ -267,7 +267,7 @@ def simulate(
     tag, params, second = kind_tag(controller.kind), controller.params(), controller.reads_second_derivative
     per = opt.rows_per_sample
     ring = int(math.ceil(SS_WINDOW_S / opt.dt)) + 2  # the steady-state window's samples, and a margin
-    ring = -(-ring // BLOCK) * BLOCK  # whole blocks (engine.kernel._fold)
+    ring = -(-ring // BLOCK) * BLOCK  # whole blocks: the loop folds a block before the ring wraps
 
     def new_stream() -> tuple | None:
         if not opt.streams:
