@@ -18,9 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from risefly.blockstats import BLOCK, fold_signal
 from risefly.errors import InputError
-from risefly.jit import loop
+from risefly.jit import kernel, loop
 from risefly.record import SimulationRecord
 from risefly.validation import spd_matrix
 
@@ -130,6 +129,38 @@ def compute_metrics(
     )
 
 
+#: Samples per block of :func:`fold_signal` (the engine's streamed metrics and :func:`_record_sums`;
+#: the engine's ring of the steady-state window is a whole number of blocks).
+BLOCK = 256
+
+
+@kernel
+def fold_signal(acc, mean_at, m2_at, sq_at, block, row, nb, count):
+    """Fold ``block[row, :nb]`` into ``acc[mean_at]``, ``acc[m2_at]`` (squared deviations), ``acc[sq_at]``.
+
+    ``count``: the samples folded in once this block is, the block's ``nb`` included.
+
+    Chan, Golub and LeVeque's pairwise update: the block's own mean and squared deviations (two
+    passes), then mean += d nb / n, M2 += M2_b + d^2 n_a nb / n with d the difference of the means;
+    no E[c^2] - E[c]^2 cancellation, and the block sums vectorise.
+    """
+    s = 0.0
+    for r in range(nb):
+        s += block[row, r]
+    mb = s / nb
+    d2 = 0.0
+    sq = 0.0
+    for r in range(nb):
+        c = block[row, r]
+        d2 += (c - mb) * (c - mb)
+        sq += c * c
+    na = count - nb
+    d = mb - acc[mean_at]
+    acc[mean_at] += d * (nb / count)
+    acc[m2_at] += d2 + d * d * (na * (nb / count))
+    acc[sq_at] += sq
+
+
 @loop
 def _record_sums(y, y_m, u, tail, Q, R, out):
     """The sums of :func:`compute_metrics` over a record of N samples, p outputs and q inputs.
@@ -137,8 +168,8 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
     ``out`` receives, per channel c of e = y - y_m (3.2), then of u: sum c^2 [p + q] for
     (7.2)-(7.3), mean c [p + q], sum (c - mean c)^2 [p + q] for (7.4)-(7.5); then sum y_m^2 [p],
     sum |e| over the samples where ``tail`` [p], and sum_k e_k^T Q e_k + u_k^T R u_k of (4.7)-(4.8)
-    [1]. The engine's algorithm (:func:`risefly.blockstats.fold_signal`): the record's rows
-    are copied by blocks of :data:`~risefly.blockstats.BLOCK` samples into signal-major rows,
+    [1]. The engine's algorithm (:func:`fold_signal`): the record's rows
+    are copied by blocks of :data:`BLOCK` samples into signal-major rows,
     whose sums vectorise; means and squared deviations are combined block by block (Chan, Golub
     and LeVeque), so no E[c^2] - E[c]^2 cancellation. The diagonal of Q and R weighs the sums of
     squares; the off-diagonal products are summed only when some off-diagonal weight is non-zero.

@@ -12,7 +12,6 @@ from typing import TextIO
 import numpy as np
 
 from risefly.actuators import ActuatorLimits
-from risefly.blockstats import BLOCK
 from risefly.controllers.base import Controller
 from risefly.controllers.dispatch import kind_tag
 from risefly.disturbances import Disturbance
@@ -29,7 +28,7 @@ from risefly.engine.kernel import (
 from risefly.engine.plant_arrays import plant_arrays
 from risefly.engine.watch import Watch
 from risefly.errors import InputError
-from risefly.metrics import SS_WINDOW_S
+from risefly.metrics import BLOCK, SS_WINDOW_S
 from risefly.models.plant import Plant
 from risefly.noise import SensorNoise
 from risefly.record import SimulationRecord

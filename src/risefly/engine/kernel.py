@@ -19,10 +19,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from risefly.blockstats import BLOCK, fold_signal
 from risefly.controllers.dispatch import controller_step
 from risefly.controllers.layout import Field, Layout
 from risefly.jit import kernel, loop
+from risefly.metrics import BLOCK, fold_signal
 from risefly.noise import noise_sample
 
 #: One row of the record, per sample t_k: the only definition of its columns.
