@@ -299,6 +299,22 @@ def test_sin_polynomial_within_two_ulp():
         assert np.all(err <= 2.0 * np.spacing(np.abs(ref)) + 1e-300)
 
 
+def test_a_batch_whose_runs_differ_in_the_gust_shape_is_refused(monkeypatch):
+    """The batched gust reads H, V0 and the airspeed's state from the first run: the others must match."""
+    sweep = Sweep(SweepSpec("osprey_montecarlo", draws=8))
+    values = sweep.model.values(sweep.chunk_normals(0))
+    real = sweep.perturbed
+
+    def other_h(v):
+        out = real(v)
+        out["gust"][3, 2] *= 2.0  # H of run 3
+        return out
+
+    monkeypatch.setattr(sweep, "perturbed", other_h)
+    with pytest.raises(ValueError, match="differ in the gust's shape"):
+        sweep.evaluate(values, threads=1)
+
+
 def test_nominal_noise_with_a_drawn_zero_replays_without_noise(tmp_path):
     extra = [{"target": "noise[roll_rate|yaw_rate]", "distribution": "uniform", "lo": 0.0, "hi": 1.0, "mode": "scale"}]
     path = scenario_file(tmp_path, extra, horizon=2.0, noise={"std": {"roll_rate": 5e-4, "yaw_rate": 2e-4}, "seed": 2})

@@ -53,6 +53,10 @@ from risefly.noise import noise_sample
 # raw sums per run: mean e, M2e, Stail, mean u, M2u, maxu (m each), samples, status, index
 RAW_FIXED = 3
 
+#: Columns of the gust parameters that are the plant's gust shape, equal in every run of a batch
+#: (enabled, H, V0, the airspeed's state, its offset); U_ds (1) and the onset (4) may differ.
+GUST_SHAPE = (0, 2, 3, 5, 6)
+
 
 def raw_width(m: int) -> int:
     """Columns of the raw per-run output of :func:`run_batch`."""
@@ -99,8 +103,8 @@ def _sin_poly(x, shift):
 
 
 @kernel
-def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, dx, ddg, L):
-    """Dx = A x + B u + f(x) + gust + bias for every lane; ddg = d_g' (all arrays (., L)).
+def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, dx, ddg, L, sh):
+    """Dx = A x + B u + f(x) + gust + bias for every lane; ddg = d_g' (all arrays (., L); ``sh`` scratch).
 
     A kernel, inlined at its five call sites: called, it cost the reference counting of its array
     arguments at every stage of every sample (4 % of a robust Osprey batch, measured).
@@ -134,16 +138,28 @@ def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_
     for ll in range(L):
         ddg[ll] = 0.0
     if gust_any:
+        # the gust's shape (on, H, V0, the airspeed's state and offset) is the plant's, the same in
+        # every run (GUST_SHAPE); U_ds and the onset are per run. The shape across lanes with the
+        # cos polynomial, while any lane is inside the gust: 12 % of a robust Osprey batch against
+        # libm's cos lane by lane in a branch (measured)
+        H = gp[2, 0]
+        V0 = gp[3, 0]
+        vi = int(gp[5, 0])
+        offset = gp[6, 0]
+        n_in = 0
         for ll in range(L):
-            if gp[0, ll] != 0.0:
-                H = gp[2, ll]
+            n_in += 1 if dg[ll] >= 0.0 and dg[ll] <= 2.0 * H else 0
+        if n_in > 0:
+            for ll in range(L):
                 d = dg[ll]
-                if d >= 0.0 and d <= 2.0 * H:
-                    shape = gp[1, ll] / (2.0 * gp[3, ll]) * (1.0 - np.cos(np.pi * d / H))
-                    for i in range(n):
-                        dx[i, ll] += shape * gvec[i]
-                if ts >= gp[4, ll]:
-                    ddg[ll] = gp[6, ll] + xs[int(gp[5, ll]), ll]
+                shape = gp[1, ll] / (2.0 * V0) * (1.0 - _sin_poly(np.pi * d / H, 1))
+                sh[ll] = shape if d >= 0.0 and d <= 2.0 * H else 0.0
+            for i in range(n):
+                gi = gvec[i]
+                for ll in range(L):
+                    dx[i, ll] += sh[ll] * gi
+        for ll in range(L):
+            ddg[ll] = offset + xs[vi, ll] if ts >= gp[4, ll] else 0.0
     if dwin[2] != 0.0 and ts >= dwin[0] and ts < dwin[1]:
         for i in range(n):
             for ll in range(L):
@@ -173,7 +189,8 @@ class BatchPlant(NamedTuple):
     """The plants of a batch, per run and shared.
 
     Per run r: ``Avals[r]`` the entries of A at (Ar, Ac), ``Bvals[r]`` of B at (Br, Bc),
-    ``gpar[r]`` the gust parameters ([enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset]),
+    ``gpar[r]`` the gust parameters ([enabled, U_ds, H, V0, onset, velocity_index, airspeed_offset];
+    the :data:`GUST_SHAPE` columns equal in every run),
     ``dvec[r]`` an additive x' term switched on for ``dwin[0] <= t < dwin[1]`` when ``dwin[2]``,
     ``nstd[r]``/``nseed[r]`` the sensor noise's standard deviations and seed (:mod:`risefly.noise`: the
     controller reads y + v, the sums use the true y), ``x0[r]``; shared: C, the nonlinear terms ``nl``
@@ -301,6 +318,7 @@ def run_batch(plant, law, options, out):
     csT = np.zeros((n_state, L))
     acc = np.zeros((W, L))
     bad = np.zeros(L)
+    sh = np.zeros(L)  # the gust's shape per lane
     active = np.zeros(L, dtype=np.bool_)
     scr = np.zeros((law.scratch_rows, L))  # the lanes' per-run scalars that outlive one lane loop
     h = dt / substeps
@@ -402,21 +420,25 @@ def run_batch(plant, law, options, out):
             for s in range(substeps):
                 ts = t + s * h
                 if not rk4:
-                    _plant_derivative(x, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k1, g1, L)
+                    _plant_derivative(
+                        x, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k1, g1, L, sh
+                    )
                     for i in range(n):
                         for ll in range(L):
                             x[i, ll] += h * k1[i, ll]
                     for ll in range(L):
                         dg[ll] += h * g1[ll]
                 else:
-                    _plant_derivative(x, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k1, g1, L)
+                    _plant_derivative(
+                        x, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k1, g1, L, sh
+                    )
                     for i in range(n):
                         for ll in range(L):
                             xt[i, ll] = x[i, ll] + hh * k1[i, ll]
                     for ll in range(L):
                         dgt[ll] = dg[ll] + hh * g1[ll]
                     _plant_derivative(
-                        xt, dgt, u, ts + hh, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k2, g2, L
+                        xt, dgt, u, ts + hh, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k2, g2, L, sh
                     )
                     for i in range(n):
                         for ll in range(L):
@@ -424,7 +446,7 @@ def run_batch(plant, law, options, out):
                     for ll in range(L):
                         dgt[ll] = dg[ll] + hh * g2[ll]
                     _plant_derivative(
-                        xt, dgt, u, ts + hh, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k3, g3, L
+                        xt, dgt, u, ts + hh, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k3, g3, L, sh
                     )
                     for i in range(n):
                         for ll in range(L):
@@ -432,7 +454,7 @@ def run_batch(plant, law, options, out):
                     for ll in range(L):
                         dgt[ll] = dg[ll] + h * g3[ll]
                     _plant_derivative(
-                        xt, dgt, u, ts + h, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k4, g4, L
+                        xt, dgt, u, ts + h, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_any, dv, dwin, k4, g4, L, sh
                     )
                     for i in range(n):
                         for ll in range(L):

@@ -21,6 +21,7 @@ from risefly.engine.plant_arrays import plant_arrays
 from risefly.errors import InputError
 from risefly.metrics import SS_WINDOW_S
 from risefly.montecarlo.batched import (
+    GUST_SHAPE,
     LANES,
     BatchLaw,
     BatchOptions,
@@ -297,6 +298,9 @@ class Sweep:
         ctrl = sc.controller
         _same_structure(type(ctrl), ctrl.dims(), cparams)
         law = BatchLaw(kind_tag(ctrl.kind), cparams, cstate, lanes_for(type(ctrl)).scratch_rows)
+        shape = pert["gust"][:, GUST_SHAPE]
+        if np.any(shape != shape[:1]):
+            raise ValueError("the runs of a batch differ in the gust's shape; only U_ds and the onset may vary")
         plant = BatchPlant(Avals, self.Ar, self.Ac, Bvals, self.Br, self.Bc, sc.plant.C,
                            (cp.nl_state, cp.nl_of, cp.nl_function, cp.nl_coefficient), cp.gust_vector,
                            np.ascontiguousarray(pert["gust"]), dvec, dwin, np.ascontiguousarray(pert["noise_std"]),
