@@ -44,6 +44,17 @@ lane = njit(cache=True, nogil=True, error_model="numpy", inline="always", fastma
 exact_helper = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 exact_loop = njit(cache=True, nogil=True, error_model="numpy")
 
+
+@kernel
+def held(a):
+    """Nothing: a read of the array ``a``, for a kernel to call after the branches that read it.
+
+    numba releases an array after its last read. When that read is inside a branch, an inlined
+    kernel keeps a reference count increment and decrement per call (atomic operations) that LLVM
+    cannot pair and remove; a read on every path after the branch lets it (the batched plant
+    derivative: measured on the performance page).
+    """
+
 #: Of helpers built at import from declarations (a layout's offsets,
 #: :meth:`risefly.controllers.layout.Layout.index_function`): they have no source file, so they are
 #: not cached on their own, and are inlined at numba's IR level into the cached functions that call them.

@@ -46,7 +46,7 @@ from risefly.engine.kernel import (
     _row_of,
     run_loop,
 )
-from risefly.jit import FAST, exact_helper, kernel, lane, loop
+from risefly.jit import FAST, exact_helper, held, kernel, lane, loop
 from risefly.montecarlo.lanegen import LANES, lanes_for
 from risefly.noise import noise_sample
 
@@ -164,6 +164,14 @@ def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_
         for i in range(n):
             for ll in range(L):
                 dx[i, ll] += dv[i, ll]
+    # read above in branches: read on every path (risefly.jit.held), no reference counting per call
+    held(xs)
+    held(dg)
+    held(gvec)
+    held(gp)
+    held(dv)
+    held(dwin)
+    held(sh)
 
 
 def lane_step(tag, params, state, t, dt, e, y, ym, ref, x, u, scr):  # noqa: D103 (see the overload)
