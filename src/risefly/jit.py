@@ -55,6 +55,7 @@ def held(a):
     derivative: measured on the performance page).
     """
 
+
 #: Of helpers built at import from declarations (a layout's offsets,
 #: :meth:`risefly.controllers.layout.Layout.index_function`): they have no source file, so they are
 #: not cached on their own, and are inlined at numba's IR level into the cached functions that call them.

@@ -415,14 +415,18 @@ def run_batch(plant, law, options, out):
                 if k >= k_tail:
                     for ll in range(L):
                         acc[2 * m + i, ll] += abs(e[i, ll])
-            for ll in range(L):
-                if active[ll] and bad[ll] != 0.0:
-                    for i in range(m):
-                        if not (abs(uc[i, ll]) <= bound):
-                            _finish_lane(out, g0 + ll, acc, ll, k + 1, 2, i)
-                            break
-                    active[ll] = False
-                    n_active -= 1
+            n_bad = 0.0
+            for ll in range(L):  # counted first (a loop that vectorises), then lane by lane if one failed
+                n_bad += bad[ll] if active[ll] else 0.0
+            if n_bad != 0.0:
+                for ll in range(L):
+                    if active[ll] and bad[ll] != 0.0:
+                        for i in range(m):
+                            if not (abs(uc[i, ll]) <= bound):
+                                _finish_lane(out, g0 + ll, acc, ll, k + 1, 2, i)
+                                break
+                        active[ll] = False
+                        n_active -= 1
             if k == n_steps or n_active == 0:
                 break
             for s in range(substeps):
@@ -474,20 +478,26 @@ def run_batch(plant, law, options, out):
             for i in range(n):
                 for ll in range(L):
                     bad[ll] += 0.0 if abs(x[i, ll]) <= bound else 1.0
+            n_bad = 0.0
             for ll in range(L):
-                if active[ll] and bad[ll] != 0.0:
-                    for i in range(n):
-                        if not (abs(x[i, ll]) <= bound):
-                            _finish_lane(out, g0 + ll, acc, ll, k + 1, 1, i)
-                            break
-                    active[ll] = False
-                    n_active -= 1
-                if not active[ll]:
-                    # a finished lane is still integrated with the others (SIMD): park it at rest
-                    for i in range(n):
-                        x[i, ll] = 0.0
-                    for i in range(m):
-                        u[i, ll] = 0.0
+                n_bad += bad[ll] if active[ll] else 0.0
+            if n_bad != 0.0:
+                for ll in range(L):
+                    if active[ll] and bad[ll] != 0.0:
+                        for i in range(n):
+                            if not (abs(x[i, ll]) <= bound):
+                                _finish_lane(out, g0 + ll, acc, ll, k + 1, 1, i)
+                                break
+                        active[ll] = False
+                        n_active -= 1
+            if n_active < L:
+                for ll in range(L):
+                    if not active[ll]:
+                        # a finished lane is still integrated with the others (SIMD): park it at rest
+                        for i in range(n):
+                            x[i, ll] = 0.0
+                        for i in range(m):
+                            u[i, ll] = 0.0
             if n_active == 0:
                 break
         for ll in range(nl_):
