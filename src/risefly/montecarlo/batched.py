@@ -415,18 +415,7 @@ def run_batch(plant, law, options, out):
                 if k >= k_tail:
                     for ll in range(L):
                         acc[2 * m + i, ll] += abs(e[i, ll])
-            n_bad = 0.0
-            for ll in range(L):  # counted first (a loop that vectorises), then lane by lane if one failed
-                n_bad += bad[ll] if active[ll] else 0.0
-            if n_bad != 0.0:
-                for ll in range(L):
-                    if active[ll] and bad[ll] != 0.0:
-                        for i in range(m):
-                            if not (abs(uc[i, ll]) <= bound):
-                                _finish_lane(out, g0 + ll, acc, ll, k + 1, 2, i)
-                                break
-                        active[ll] = False
-                        n_active -= 1
+            n_active -= _retire_failed(active, bad, uc, bound, out, g0, acc, k + 1, 2)
             if k == n_steps or n_active == 0:
                 break
             for s in range(substeps):
@@ -478,18 +467,7 @@ def run_batch(plant, law, options, out):
             for i in range(n):
                 for ll in range(L):
                     bad[ll] += 0.0 if abs(x[i, ll]) <= bound else 1.0
-            n_bad = 0.0
-            for ll in range(L):
-                n_bad += bad[ll] if active[ll] else 0.0
-            if n_bad != 0.0:
-                for ll in range(L):
-                    if active[ll] and bad[ll] != 0.0:
-                        for i in range(n):
-                            if not (abs(x[i, ll]) <= bound):
-                                _finish_lane(out, g0 + ll, acc, ll, k + 1, 1, i)
-                                break
-                        active[ll] = False
-                        n_active -= 1
+            n_active -= _retire_failed(active, bad, x, bound, out, g0, acc, k + 1, 1)
             if n_active < L:
                 for ll in range(L):
                     if not active[ll]:
@@ -503,6 +481,31 @@ def run_batch(plant, law, options, out):
         for ll in range(nl_):
             if active[ll]:
                 _finish_lane(out, g0 + ll, acc, ll, n_steps + 1, 0, -1)
+
+
+@lane
+def _retire_failed(active, bad, vals, bound, out, g0, acc, count, status):
+    """Finish the active lanes whose ``bad`` is non-zero, naming the first entry of ``vals`` beyond ``bound``.
+
+    Returns how many lanes it finished.
+
+    The failures are counted across lanes first, a loop that vectorises, and searched lane by lane
+    only when there is one (a branch per lane every sample cost 5.8 % of a robust Osprey batch).
+    """
+    n_bad = 0.0
+    for ll in range(active.shape[0]):
+        n_bad += bad[ll] if active[ll] else 0.0
+    retired = 0
+    if n_bad != 0.0:
+        for ll in range(active.shape[0]):
+            if active[ll] and bad[ll] != 0.0:
+                for i in range(vals.shape[0]):
+                    if not (abs(vals[i, ll]) <= bound):
+                        _finish_lane(out, g0 + ll, acc, ll, count, status, i)
+                        break
+                active[ll] = False
+                retired += 1
+    return retired
 
 
 @exact_helper
