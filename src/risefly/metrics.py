@@ -168,11 +168,11 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
     ``out`` receives, per channel c of e = y - y_m (3.2), then of u: sum c^2 [p + q] for
     (7.2)-(7.3), mean c [p + q], sum (c - mean c)^2 [p + q] for (7.4)-(7.5); then sum y_m^2 [p],
     sum |e| over the samples where ``tail`` [p], and sum_k e_k^T Q e_k + u_k^T R u_k of (4.7)-(4.8)
-    [1]. The engine's algorithm (:func:`fold_signal`): the record's rows
-    are copied by blocks of :data:`BLOCK` samples into signal-major rows,
-    whose sums vectorise; means and squared deviations are combined block by block (Chan, Golub
-    and LeVeque), so no E[c^2] - E[c]^2 cancellation. The diagonal of Q and R weighs the sums of
-    squares; the off-diagonal products are summed only when some off-diagonal weight is non-zero.
+    [1]. The engine's algorithm (:func:`fold_signal`): the record's rows are copied by blocks of
+    :data:`BLOCK` samples into signal-major rows, whose sums vectorise; means and squared
+    deviations are combined block by block (Chan, Golub and LeVeque), so no E[c^2] - E[c]^2
+    cancellation. The diagonal of Q and R weighs the sums of squares; the off-diagonal products
+    are summed only when some off-diagonal weight is non-zero.
     """
     N, p = y.shape
     q = u.shape[1]

@@ -166,9 +166,8 @@ def _derivative(x, xm, d_g, u, row, t, plant, reference, dist, dx, dxm, given, x
     nl_state, nl_of, nl_fun, nl_coef = nl
     for k in range(nl_coef.shape[0]):
         dx[nl_state[k]] += nl_coef[k] * _nl(nl_fun[k], x[nl_of[k]])
-    # every array is read on every path: numba releases an array after its last read, and a last
-    # read inside a branch left a reference count increment and decrement per call (atomic
-    # operations) that LLVM could not pair and remove
+    # the gust's arrays are read on every path, not only inside the branch (see risefly.jit.held):
+    # else the loop counts references to them at every sample
     gvec, gpar = gust
     U_ds, H, V0, onset = gpar[1], gpar[2], gpar[3], gpar[4]
     airspeed = gpar[6] + x[int(gpar[5])]
