@@ -13,12 +13,14 @@ process, at each rate. Its on-time share is the ceiling of any loop of this desi
 tick however little the loop does), and its stall counts say how often that happens. The run itself
 has the emulator recording its events (``--record``) and the runner logging (``--log``, converted to
 Parquet at the end): it reports the runner's peak RSS (``VmHWM`` of it and of its children, the
-conversion included) and the emulator's own stalls (samples taken over two periods late). Two more
+conversion included) and the emulator's own stalls (samples taken over two periods late). More
 baselines stand beside the run's read -> write and on-time share: the compiled tick alone after a 1 ms
-sleep (no I/O), and a pty echo (the same deadline loop reading the frames of a device process and
-writing the same bytes back, no work: the link's floor).
+sleep (no I/O), the same after the runner's wait with its rehearsal (``[rig] rehearse``), and a pty
+echo (the same deadline loop reading the frames of a device process and writing the same bytes back,
+no work: the link's floor). Each rate is run with the rehearsal and then without (``--rehearse``).
 
     PYTHONPATH=src python3 benchmarks/bench_rig.py [--seconds 60] [--rates 1000,2000] [--backend numba|c]
+        [--rehearse both|on|off]
 """
 
 from __future__ import annotations
@@ -179,6 +181,36 @@ def bare_tick(n: int = 3000) -> dict[str, float]:
     }
 
 
+def rehearsed_tick(n: int = 3000) -> dict[str, float]:
+    """The compiled tick after the runner's wait: a sleep to ``SPIN_S`` before the deadline, a spin, the
+    rehearsal (:meth:`risefly.rig.loop.RigLoop.rehearse`) ``REHEARSE_S`` before it, the spin to it [us]."""
+    import numpy as np
+
+    from bench_tick import armed_loop, compiled_tick, frames
+    from risefly.rig.loop import REHEARSE_S
+
+    loop = armed_loop()
+    tick = compiled_tick(loop)
+    clock, spin_ns, lead = time.perf_counter_ns, int(SPIN_S * 1e9), int(REHEARSE_S * 1e9)
+    out, last = np.empty(n), b""
+    for k, data in enumerate(frames(n, int(loop.rig.arm_after) + 1)):
+        deadline = clock() + 1_000_000
+        time.sleep((deadline - clock() - spin_ns) * 1e-9)
+        while clock() < deadline - lead:
+            pass
+        loop.rehearse(last)
+        while clock() < deadline:
+            pass
+        t = clock()
+        tick(data)
+        out[k] = clock() - t
+        last = data
+    out *= 1e-3
+    return {k: float(np.percentile(out, q)) for k, q in (("p50", 50), ("p99", 99), ("p99.9", 99.9))} | {
+        "max": float(out.max())
+    }
+
+
 def bare_loop(rate: float, seconds: float) -> tuple[float, int, float]:
     """On-time share, missed ticks and the longest stall [ms] of the bare deadline loop (no I/O, no work)."""
     out = subprocess.run([sys.executable, "-c", _BARE, str(rate), str(seconds), str(SPIN_S)], capture_output=True,
@@ -186,13 +218,13 @@ def bare_loop(rate: float, seconds: float) -> tuple[float, int, float]:
     return float(out[0]), int(out[1]), float(out[2])
 
 
-def scenario(rate: float) -> str:
+def scenario(rate: float, rehearse: bool = True) -> str:
     """The shipped twin_rotor_rig at ``rate``, measuring rather than stopping: a silent link is 50 periods
     and the overrun budget unlimited (a pty's own jitter reaches several ms on a loaded machine)."""
     with resources.as_file(resources.files("risefly") / "scenarios" / "twin_rotor_rig.toml") as p:
         data = tomllib.loads(Path(p).read_text())
     data["dt"] = 1.0 / rate
-    data["rig"].update(rate=rate, silent_ticks=50, max_missed_ticks=10**9)
+    data["rig"].update(rate=rate, silent_ticks=50, max_missed_ticks=10**9, rehearse=rehearse)
     fd, path = tempfile.mkstemp(suffix=".toml")
     os.write(fd, tomli_w.dumps(data).encode())
     os.close(fd)
@@ -215,12 +247,12 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-def one_rate(rate: float, seconds: float, backend: str = "numba") -> dict:
+def one_rate(rate: float, seconds: float, backend: str = "numba", rehearse: bool = True) -> dict:
     """One run with the emulator recording (``--record``) and the runner logging (``--log``, converted
     to Parquet at the end); adds ``peak_rss_mb`` (the runner's and its children's VmHWM, conversion
     included), ``locked_rss_mb`` (its largest RSS while memory was locked), ``unlocked_before_exit``
     and the emulator's ``stalls`` (its ``ev="stall"`` events: a sample taken over 2 periods late)."""
-    scen = scenario(rate)
+    scen = scenario(rate, rehearse)
     tmp = Path(tempfile.mkdtemp(prefix="bench-rig-"))
     rec, log = tmp / "emu.jsonl", tmp / "run.rflog"
     emu = subprocess.Popen([*CLI, "emulate", scen, "--record", str(rec)], stdout=subprocess.PIPE,
@@ -279,10 +311,14 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--rates", default="1000,2000")
     ap.add_argument("--backend", choices=("numba", "c"), default="numba", help="the runner's controller sample")
+    ap.add_argument("--rehearse", choices=("on", "off", "both"), default="both",
+                    help="[rig] rehearse of the runs (both: one run with, then one without, per rate)")  # fmt: skip
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (1 min) at start")
     print(f"raw pty write of a 24-byte frame [us]:   {fmt(pty_write_cost())}")
     print(f"bare compiled tick after a 1 ms sleep [us]: {fmt(bare_tick())}")
+    print(f"the same after the runner's wait, rehearsed [us]: {fmt(rehearsed_tick())}")
+    modes = {"on": (True,), "off": (False,), "both": (True, False)}[args.rehearse]
     for rate in (float(r) for r in args.rates.split(",")):
         share, bare_missed, worst = bare_loop(rate, min(args.seconds, 20.0))
         print(f"{rate:6.0f} Hz, bare deadline loop ({min(args.seconds, 20.0):g} s, no I/O, no work): on time "
@@ -291,19 +327,21 @@ def main() -> None:
         print(f"{rate:6.0f} Hz, pty echo ({min(args.seconds, 20.0):g} s, read then write the same bytes, no work): "
               f"on time {share:.4%}, missed {echo_missed}, read -> write p50 {echo[0]:.1f}  p99 {echo[1]:.1f}  "
               f"p99.9 {echo[2]:.1f} us: the link's floor")  # fmt: skip
-        out = one_rate(rate, args.seconds, args.backend)
-        tm = out["timing"]
-        print(f"{rate:6.0f} Hz, {args.seconds:g} s, {args.backend} ({out['reason']}): {tm['ticks']} ticks, "
-              f"missed {tm['missed']}, on time {tm['on_time_share']:.4%}, frames lost {tm['lost']}")  # fmt: skip
-        print(f"  read -> write latency [us]:   {fmt(tm['latency_us'])}")
-        print(f"  |wake-up - deadline| [us]:    {fmt(tm['period_error_us'])}")
-        st = out["stalls"]
-        print(f"  runner peak RSS {out['peak_rss_mb']:.0f} MB (log conversion included; {out['locked_rss_mb']:.0f} MB "
-              f"while locked, unlocked before exit: {out['unlocked_before_exit']}); emulator --record: "
-              f"{st['events']} events, {st['count']} stalls (max {st['max_ms']:.1f} ms late)")  # fmt: skip
-        m = out.get("metrics", {})
-        if m:
-            print("  rms error: " + ", ".join(f"{k} {v:.4f}" for k, v in m["rms_error"].items()))
+        for rehearse in modes:
+            out = one_rate(rate, args.seconds, args.backend, rehearse)
+            tm = out["timing"]
+            print(f"{rate:6.0f} Hz, {args.seconds:g} s, {args.backend}, rehearse {'on' if rehearse else 'off'} "
+                  f"({out['reason']}): {tm['ticks']} ticks, missed {tm['missed']}, on time {tm['on_time_share']:.4%}, "
+                  f"frames lost {tm['lost']}")  # fmt: skip
+            print(f"  read -> write latency [us]:   {fmt(tm['latency_us'])}")
+            print(f"  |wake-up - deadline| [us]:    {fmt(tm['period_error_us'])}")
+            st = out["stalls"]
+            print(f"  runner peak RSS {out['peak_rss_mb']:.0f} MB (log conversion included; {out['locked_rss_mb']:.0f} "
+                  f"MB while locked, unlocked before exit: {out['unlocked_before_exit']}); emulator --record: "
+                  f"{st['events']} events, {st['count']} stalls (max {st['max_ms']:.1f} ms late)")  # fmt: skip
+            m = out.get("metrics", {})
+            if m:
+                print("  rms error: " + ", ".join(f"{k} {v:.4f}" for k, v in m["rms_error"].items()))
     print(f"load average {os.getloadavg()[0]:.2f} (1 min) at the end")
 
 

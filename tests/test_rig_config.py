@@ -80,6 +80,13 @@ def test_baud_cannot_carry_the_rate(capsys):
         parse_rig(data, scen.plant)
 
 
+def test_rehearse_must_be_a_boolean(capsys, tmp_path):
+    path = rig_scenario(tmp_path, rehearse="yes")
+    _one_line_exit_2(capsys, ["rig", "run", str(path), "--connect", "/dev/null"], "rehearse must be true or false")
+    assert parse_rig(load_scenario(str(rig_scenario(tmp_path, rehearse=False))).data["rig"], load_scenario(
+        "twin_rotor_rig").plant).rehearse is False  # fmt: skip
+
+
 def test_no_rig_table(capsys):
     _one_line_exit_2(capsys, ["rig", "run", "twin_rotor", "--connect", "/dev/null"], "no [rig] table")
 

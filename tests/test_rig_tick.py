@@ -215,3 +215,52 @@ def test_the_tick_layouts_are_the_one_declaration_of_its_arrays_and_the_log_row(
         view = getattr(loop.arrays.views, f.name)
         lo, hi = loop.ist[tk.I.work + k], loop.ist[tk.I.work + k + 1]
         assert view.shape[0] == hi - lo and (lo == hi or np.shares_memory(view, loop.arrays.work[lo:hi]))
+
+
+def _run_script(dev, rehearse):
+    """Arming, tracking, a corrupted frame, a silent tick, an out-of-range fault and the latched stop,
+    each tick rehearsed first when ``rehearse`` (with the last tick's bytes, as the loop does);
+    every tick's command frame, log row and the tick's and controller's arrays after it."""
+    loop = dev.loop
+    script = [dev.frame([0.01 * k, -0.02 * k]) for k in range(ARM_AFTER + 20)]
+    script += [_corrupted(dev, 1), b"", dev.frame([0.3, 0.1]), dev.frame([-200.0, 0.0]), dev.frame([0.0, 0.0])]
+    seen, last = [], b""
+    for data in script:
+        if rehearse:
+            loop.rehearse(last)
+        dev.step(data)
+        last = data
+        seen.append((loop.wire.copy(), loop.row.copy(), loop.ist.copy(), loop.arrays.work.copy(), loop.state.copy()))
+    return seen
+
+
+def test_a_rehearsed_tick_changes_nothing_of_the_run(tmp_path):
+    plain = _run_script(Device(_loop(tmp_path)), rehearse=False)
+    loop = _loop(tmp_path)
+    rehearsed = _run_script(Device(loop), rehearse=True)
+    assert len(plain) == len(rehearsed)
+    for k, (a, b) in enumerate(zip(plain, rehearsed, strict=True)):
+        for name, x, y in zip(("wire", "row", "ist", "work", "controller state"), a, b, strict=True):
+            assert np.array_equal(x, y, equal_nan=True), f"tick {k}: {name} differs with the rehearsal"
+    assert plain[-1][2][tk.I.state] == tk.FAULT  # the script did reach the fault it latches
+
+
+def test_the_rehearsal_runs_the_next_tick_on_its_copies(tmp_path):
+    loop, dev = _armed(tmp_path)
+    data = dev.frame([0.2, -0.1])
+    loop.rehearse(data)  # the bytes the next tick will read
+    (_, shadow_regs, shadow_law, _, _), real = loop._rehearsal[1], loop.arrays
+    assert shadow_regs.ist is not real.ist and shadow_law.state is not loop.state
+    dev.step(data)
+    assert np.array_equal(shadow_regs.wire, real.wire) and shadow_regs.wire.any()
+    row = real.ist[tk.I.work + tk.WV.row]  # the log row holds the tick's index, set after the rehearsal
+    assert np.array_equal(shadow_regs.work[:row], real.work[:row], equal_nan=True)
+    assert np.array_equal(shadow_law.state, loop.state) and loop.state.any()
+
+
+def test_no_rehearsal_when_turned_off_or_without_a_spin_window(tmp_path):
+    assert _loop(tmp_path, rehearse=False)._rehearsal is None
+    sc = load_scenario(str(rig_scenario(tmp_path, arm_after=ARM_AFTER)))
+    lockstep = RigLoop(sc, parse_rig(sc.data["rig"], sc.plant), link=None, lockstep=True, status=False)  # type: ignore[arg-type]
+    lockstep._prepare(1.0)
+    assert lockstep._rehearsal is None

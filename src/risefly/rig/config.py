@@ -34,6 +34,7 @@ _RIG_KEYS = {
     "stop_hold",
     "device_watchdog",
     "align",
+    "rehearse",
     "measurements",
     "commands",
     "emulator",
@@ -127,6 +128,9 @@ class RigConfig:
         The device's command watchdog [s] (the emulator's; a real device has its own).
     align : float
         Tick phase after a frame's arrival, as a fraction of the period.
+    rehearse : bool
+        Run each tick once on a copy of its arrays in the spin window before the deadline, so the
+        real tick finds its code and data in the caches (:meth:`risefly.rig.loop.RigLoop.rehearse`).
     measurements, commands : tuple of Channel
     emulator : EmulatorModel
     """
@@ -142,6 +146,7 @@ class RigConfig:
     stop_hold: float
     device_watchdog: float
     align: float
+    rehearse: bool
     measurements: tuple[Channel, ...]
     commands: tuple[Channel, ...]
     emulator: EmulatorModel
@@ -309,6 +314,9 @@ def parse_rig(spec: Any, plant: Any) -> RigConfig:
     connect = t.get("connect", "")
     if not isinstance(connect, str):
         raise InputError("[rig] connect must be a string (a device path, a pyserial URL or udp://host:port)")
+    rehearse = t.get("rehearse", True)
+    if not isinstance(rehearse, bool):
+        raise InputError(f"[rig] rehearse must be true or false, got {rehearse!r}")
     link_address(connect, "[rig] connect", resolve=False)  # the host resolves when rig run opens the link
     return RigConfig(
         connect=connect,
@@ -322,6 +330,7 @@ def parse_rig(spec: Any, plant: Any) -> RigConfig:
         stop_hold=stop_hold,
         device_watchdog=watchdog,
         align=align,
+        rehearse=rehearse,
         measurements=meas,
         commands=cmds,
         emulator=_emulator(t.get("emulator"), len(meas), plant.states),

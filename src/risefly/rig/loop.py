@@ -1,7 +1,9 @@
 """The real-time loop of ``risefly rig run``: read -> update -> write at a fixed rate, safely.
 
 Timing: deadline-based (next deadline = previous + period, so no drift), a sleep to
-``spin_s`` before the deadline then a busy-wait on ``time.perf_counter_ns``; the first deadline is
+``spin_s`` before the deadline then a busy-wait on ``time.perf_counter_ns``, in which the tick is
+rehearsed on copies of its arrays ``REHEARSE_S`` before the deadline (:meth:`RigLoop.rehearse`: the
+real tick then finds its code and data in the caches); the first deadline is
 aligned to the arrival of the device's frames (``align`` periods after one). A tick that wakes a
 whole period late skips the missed ticks (counted; the controller and reference model catch up with
 the last measurement held), and the run stops safely once ``max_missed_ticks`` are spent (the
@@ -67,6 +69,9 @@ LOCKSTEP_WAIT_S = 1.0
 UM_MARGIN_S, UM_MARGIN_TICKS = 1.0, 2
 #: the first, compiling run of :meth:`RigLoop.run` lays out its arrays for this long [s]
 WARMUP_S = 1.0
+#: the rehearsal of a tick runs this long before its deadline [s]: its cold cost is 10-90 us, and
+#: what it brought into the caches is partly gone again after 300 us of spinning (performance page)
+REHEARSE_S = 1.5e-4
 #: most latencies and period errors kept for the run's percentiles (about 4 million each)
 MAX_SAMPLES = 1 << 22
 #: period of the status line [s], and the latencies of its p99 (the newest ones)
@@ -265,6 +270,8 @@ class RigLoop:
         # the tick's arguments, but for the bytes read: the same arrays for the whole run
         self._tick_args = (self._decoding, self.arrays.registers, law, model, self.um)
         self._rig_tick = specialisation(tk.rig_tick, self.tag, b"", *self._tick_args)
+        spins = not self.lockstep and self.c_sample is None
+        self._rehearsal = self._shadow() if self.rig.rehearse and spins else None
         if self.c_sample is not None:
             self.c_sample.reset()
             self._c_at = self.c_sample.bind(self.y, self.limits, v.xm, self.ym, self.u_cmd, self.u_sat)
@@ -279,6 +286,44 @@ class RigLoop:
         """One call of the compiled tick in ``mode`` (:mod:`risefly.rig.tick`)."""
         self.ist[tk.I.mode] = mode
         self._rig_tick(self.tag, data if type(data) is bytes else bytes(data), *self._tick_args)
+
+    def _shadow(self) -> tuple[list[tuple[np.ndarray, np.ndarray]], tuple]:
+        """A copy of every array the tick writes, and the tick's arguments with the copies in their place.
+
+        The arrays it only reads (the configuration, the controller's parameters, the reference
+        model, u_m) are shared. Each copy has its original's numba type, so the same specialisation
+        runs it (asserted: the specialisation does not check its arguments).
+        """
+        from numba import typeof
+
+        dec, regs, law, model, um = self._tick_args
+        written = (*dec, regs.ist, regs.work, regs.wire, law.state)
+        pairs = [(a, a.copy()) for a in written]
+        if any(typeof(a) != typeof(b) for a, b in pairs):
+            raise AssertionError("a rehearsal copy differs in type from the tick's array")
+        c = [b for _, b in pairs]
+        shadow_dec = tk.Decoding(*c[:4])
+        shadow_regs = tk.Registers(ist=c[4], cfg=regs.cfg, work=c[5], wire=c[6])
+        return pairs, (shadow_dec, shadow_regs, law._replace(state=c[7]), model, um)
+
+    def rehearse(self, data: bytes) -> None:
+        """Run the next tick on copies of its arrays (:meth:`_shadow`), changing nothing of the real ones.
+
+        Called in the spin window before a deadline, with the bytes of the last read: after a sleep
+        the tick's machine code, its branch history and its arrays are out of the caches, and the
+        first read -> write of a period paid for bringing them back. The copies are refreshed from
+        the real arrays first (which reads those into the cache too), then the tick runs in the
+        mode a normal tick has (``READ | WRITE``). ``[rig] rehearse = false`` turns it off; the
+        lockstep loop and the C backend do not rehearse (no spin window; the C sample has state of
+        its own).
+        """
+        if self._rehearsal is None:
+            return
+        pairs, args = self._rehearsal
+        for real, copy in pairs:
+            copy[...] = real
+        args[1].ist[tk.I.mode] = tk.READ | tk.WRITE
+        self._rig_tick(self.tag, data if type(data) is bytes else bytes(data), *args)
 
     def _c_sample(self) -> None:
         """The exported C's sample at t = k dt on y (fills u_cmd, u_sat, y_m, advances x_m)."""
@@ -322,6 +367,8 @@ class RigLoop:
         tick = missed = last_status = 0
         stop_at: int | None = None
         link_error = ""
+        rehearse, data = self._rehearsal is not None, b""
+        rehearse_ns = min(int(REHEARSE_S * NS_PER_S), self.spin_ns)
 
         gc.collect()  # tens of ms with numba loaded: before the first deadline, not after
         gc.freeze()
@@ -353,6 +400,11 @@ class RigLoop:
                     now = time.perf_counter_ns()
                     if deadline - now > self.spin_ns:
                         time.sleep((deadline - now - self.spin_ns) / NS_PER_S)
+                    if rehearse:  # REHEARSE_S before the deadline (skipped when woken late)
+                        while time.perf_counter_ns() < deadline - rehearse_ns:
+                            pass
+                        if deadline - time.perf_counter_ns() > rehearse_ns // 2:
+                            self.rehearse(data)
                     while time.perf_counter_ns() < deadline:
                         pass
                     wake = time.perf_counter_ns()
