@@ -287,43 +287,34 @@ class RigLoop:
         self.ist[tk.I.mode] = mode
         self._rig_tick(self.tag, data if type(data) is bytes else bytes(data), *self._tick_args)
 
-    def _shadow(self) -> tuple[list[tuple[np.ndarray, np.ndarray]], tuple]:
-        """A copy of every array the tick writes, and the tick's arguments with the copies in their place.
+    def _shadow(self) -> tuple[Any, tuple]:
+        """The compiled rehearsal and its arguments: the tick's, then copies of those it writes.
 
-        The arrays it only reads (the configuration, the controller's parameters, the reference
-        model, u_m) are shared. Each copy has its original's numba type, so the same specialisation
-        runs it (asserted: the specialisation does not check its arguments).
+        :func:`risefly.rig.tick.rehearse_tick` names the arrays the tick writes and copies them; the
+        arrays it only reads (the configuration, the controller's parameters, the reference model,
+        u_m) are shared.
         """
-        from numba import typeof
-
         dec, regs, law, model, um = self._tick_args
-        written = (*dec, regs.ist, regs.work, regs.wire, law.state)
-        pairs = [(a, a.copy()) for a in written]
-        if any(typeof(a) != typeof(b) for a, b in pairs):
-            raise AssertionError("a rehearsal copy differs in type from the tick's array")
-        c = [b for _, b in pairs]
-        shadow_dec = tk.Decoding(*c[:4])
-        shadow_regs = tk.Registers(ist=c[4], cfg=regs.cfg, work=c[5], wire=c[6])
-        return pairs, (shadow_dec, shadow_regs, law._replace(state=c[7]), model, um)
+        shadow_dec = tk.Decoding(*(a.copy() for a in dec))
+        shadow_regs = regs._replace(ist=regs.ist.copy(), work=regs.work.copy(), wire=regs.wire.copy())
+        args = (dec, regs, law, shadow_dec, shadow_regs, law._replace(state=law.state.copy()), model, um)
+        return specialisation(tk.rehearse_tick, self.tag, b"", *args), args
 
     def rehearse(self, data: bytes) -> None:
-        """Run the next tick on copies of its arrays (:meth:`_shadow`), changing nothing of the real ones.
+        """Run the next tick on copies of its arrays (:func:`risefly.rig.tick.rehearse_tick`), changing nothing real.
 
-        Called in the spin window before a deadline, with the bytes of the last read: after a sleep
-        the tick's machine code, its branch history and its arrays are out of the caches, and the
-        first read -> write of a period paid for bringing them back. The copies are refreshed from
-        the real arrays first (which reads those into the cache too), then the tick runs in the
-        mode a normal tick has (``READ | WRITE``). ``[rig] rehearse = false`` turns it off; the
-        lockstep loop and the C backend do not rehearse (no spin window; the C sample has state of
-        its own).
+        Called in the spin window, ``REHEARSE_S`` before a deadline, with the bytes of the last
+        read: after a sleep the tick's machine code, its branch history and its arrays are out of
+        the caches, and the first read -> write of a period paid for bringing them back. The copies
+        are refreshed from the real arrays first (which reads those into the cache too), then the
+        tick runs in the mode a normal tick has (``READ | WRITE``). ``[rig] rehearse = false`` turns
+        it off; the lockstep loop and the C backend do not rehearse (no spin window; the C sample has
+        state of its own).
         """
         if self._rehearsal is None:
             return
-        pairs, args = self._rehearsal
-        for real, copy in pairs:
-            copy[...] = real
-        args[1].ist[tk.I.mode] = tk.READ | tk.WRITE
-        self._rig_tick(self.tag, data if type(data) is bytes else bytes(data), *args)
+        fn, args = self._rehearsal
+        fn(self.tag, data if type(data) is bytes else bytes(data), *args)
 
     def _c_sample(self) -> None:
         """The exported C's sample at t = k dt on y (fills u_cmd, u_sat, y_m, advances x_m)."""

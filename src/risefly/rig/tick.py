@@ -362,6 +362,28 @@ def rig_tick(tag, data, dec, regs, law, model, um):  # noqa: C901
     ist[I.flags] = flags
 
 
+@loop
+def rehearse_tick(tag, data, dec, regs, law, shadow_dec, shadow_regs, shadow_law, model, um):
+    """Copy every array :func:`rig_tick` writes into its shadow, then run the tick on the shadows.
+
+    The next tick, rehearsed (:meth:`risefly.rig.loop.RigLoop.rehearse`): ``shadow_dec``,
+    ``shadow_regs`` and ``shadow_law`` are copies of ``dec``, ``regs`` and ``law`` with arrays of
+    their own where the tick writes (the decoder's, ``ist``, ``work``, ``wire``, the controller's
+    state) and the real ones where it only reads; the tick runs in ``READ | WRITE`` on ``data``.
+    One compiled call, so that the copies cost no Python operations either.
+    """
+    shadow_dec.buf[:] = dec.buf
+    shadow_dec.state[:] = dec.state
+    shadow_dec.meta[:] = dec.meta
+    shadow_dec.vals[:] = dec.vals
+    shadow_regs.ist[:] = regs.ist
+    shadow_regs.work[:] = regs.work
+    shadow_regs.wire[:] = regs.wire
+    shadow_law.state[:] = law.state
+    shadow_regs.ist[I.mode] = READ | WRITE
+    rig_tick(tag, data, shadow_dec, shadow_regs, shadow_law, model, um)
+
+
 class TickArrays:
     """The arrays of :func:`rig_tick` for one loop, laid out once, with named views of them.
 
