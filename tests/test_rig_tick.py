@@ -249,7 +249,7 @@ def test_the_rehearsal_runs_the_next_tick_on_its_copies(tmp_path):
     loop, dev = _armed(tmp_path)
     data = dev.frame([0.2, -0.1])
     loop.rehearse(data)  # the bytes the next tick will read
-    (_, _, _, _, shadow_regs, shadow_law, _, _), real = loop._rehearsal[1], loop.arrays
+    (_, shadow_regs, shadow_law, _, _), real = loop._rehearsal[2], loop.arrays
     assert shadow_regs.ist is not real.ist and shadow_law.state is not loop.state
     dev.step(data)
     assert np.array_equal(shadow_regs.wire, real.wire) and shadow_regs.wire.any()

@@ -287,21 +287,30 @@ class RigLoop:
         self.ist[tk.I.mode] = mode
         self._rig_tick(self.tag, data if type(data) is bytes else bytes(data), *self._tick_args)
 
-    def _shadow(self) -> tuple[Any, tuple]:
-        """The compiled rehearsal and its arguments: the tick's, then copies of those it writes.
+    def _shadow(self) -> tuple[Any, tuple, tuple]:
+        """The compiled copy of the rehearsal, its arguments, and the tick's arguments on the copies.
 
-        :func:`risefly.rig.tick.rehearse_tick` names the arrays the tick writes and copies them; the
-        arrays it only reads (the configuration, the controller's parameters, the reference model,
-        u_m) are shared.
+        :func:`risefly.rig.tick.rehearsed_arrays` lists the arrays the tick writes; each gets a
+        copy, and the arrays it only reads (the configuration, the controller's parameters, the
+        reference model, u_m) are shared. Each copy has its original's numba type (asserted), so
+        the tick's own specialisation runs on them.
         """
+        from numba import typeof
+
         dec, regs, law, model, um = self._tick_args
-        shadow_dec = tk.Decoding(*(a.copy() for a in dec))
-        shadow_regs = regs._replace(ist=regs.ist.copy(), work=regs.work.copy(), wire=regs.wire.copy())
-        args = (dec, regs, law, shadow_dec, shadow_regs, law._replace(state=law.state.copy()), model, um)
-        return specialisation(tk.rehearse_tick, self.tag, b"", *args), args
+        real = tk.rehearsed_arrays(dec, regs, law)
+        c = tuple(a.copy() for a in real)
+        shadow_dec = tk.Decoding(*c[:4])
+        shadow_regs = regs._replace(ist=c[4], work=c[5], wire=c[6])
+        tick_args = (shadow_dec, shadow_regs, law._replace(state=c[7]), model, um)
+        if tk.rehearsed_arrays(*tick_args[:3]) != c or any(
+            typeof(a) != typeof(b) for a, b in zip(real, c, strict=True)
+        ):
+            raise AssertionError("the rehearsal's copies are not the tick's arrays' own copies")
+        return specialisation(tk.copy_for_rehearsal, real, c), (real, c), tick_args
 
     def rehearse(self, data: bytes) -> None:
-        """Run the next tick on copies of its arrays (:func:`risefly.rig.tick.rehearse_tick`), changing nothing real.
+        """Run the next tick on copies of its arrays (:meth:`_shadow`), changing nothing real.
 
         Called in the spin window, ``REHEARSE_S`` before a deadline, with the bytes of the last
         read: after a sleep the tick's machine code, its branch history and its arrays are out of
@@ -313,8 +322,9 @@ class RigLoop:
         """
         if self._rehearsal is None:
             return
-        fn, args = self._rehearsal
-        fn(self.tag, data if type(data) is bytes else bytes(data), *args)
+        copy, copy_args, tick_args = self._rehearsal
+        copy(*copy_args)
+        self._rig_tick(self.tag, data if type(data) is bytes else bytes(data), *tick_args)
 
     def _c_sample(self) -> None:
         """The exported C's sample at t = k dt on y (fills u_cmd, u_sat, y_m, advances x_m)."""

@@ -362,26 +362,38 @@ def rig_tick(tag, data, dec, regs, law, model, um):  # noqa: C901
     ist[I.flags] = flags
 
 
-@loop
-def rehearse_tick(tag, data, dec, regs, law, shadow_dec, shadow_regs, shadow_law, model, um):
-    """Copy every array :func:`rig_tick` writes into its shadow, then run the tick on the shadows.
+@kernel
+def _copy_flat(dst, src):
+    """Copy ``src`` into ``dst``, two C-contiguous arrays of one shape (a loop: ``dst[:] = src`` took 4 s to compile)."""
+    d = dst.reshape(dst.size)
+    s = src.reshape(src.size)
+    for i in range(d.size):
+        d[i] = s[i]
 
-    The next tick, rehearsed (:meth:`risefly.rig.loop.RigLoop.rehearse`): ``shadow_dec``,
-    ``shadow_regs`` and ``shadow_law`` are copies of ``dec``, ``regs`` and ``law`` with arrays of
-    their own where the tick writes (the decoder's, ``ist``, ``work``, ``wire``, the controller's
-    state) and the real ones where it only reads; the tick runs in ``READ | WRITE`` on ``data``.
-    One compiled call, so that the copies cost no Python operations either.
+
+@loop
+def copy_for_rehearsal(real, shadow):
+    """Copy the eight arrays :func:`rig_tick` writes into their shadows; the shadow ``ist`` in ``READ | WRITE``.
+
+    ``real`` and ``shadow`` are (decoder buffer, decoder state, meta, vals, ist, work, wire,
+    controller state), as :func:`rehearsed_arrays` gives them. One compiled call for the copies
+    of a rehearsal (:meth:`risefly.rig.loop.RigLoop.rehearse`), typed by plain arrays so that it
+    compiles in a fraction of a second for every law.
     """
-    shadow_dec.buf[:] = dec.buf
-    shadow_dec.state[:] = dec.state
-    shadow_dec.meta[:] = dec.meta
-    shadow_dec.vals[:] = dec.vals
-    shadow_regs.ist[:] = regs.ist
-    shadow_regs.work[:] = regs.work
-    shadow_regs.wire[:] = regs.wire
-    shadow_law.state[:] = law.state
-    shadow_regs.ist[I.mode] = READ | WRITE
-    rig_tick(tag, data, shadow_dec, shadow_regs, shadow_law, model, um)
+    _copy_flat(shadow[0], real[0])
+    _copy_flat(shadow[1], real[1])
+    _copy_flat(shadow[2], real[2])
+    _copy_flat(shadow[3], real[3])
+    _copy_flat(shadow[4], real[4])
+    _copy_flat(shadow[5], real[5])
+    _copy_flat(shadow[6], real[6])
+    _copy_flat(shadow[7], real[7])
+    shadow[4][I.mode] = READ | WRITE
+
+
+def rehearsed_arrays(dec: Decoding, regs: Registers, law: Any) -> tuple[np.ndarray, ...]:
+    """The arrays :func:`rig_tick` writes, in :func:`copy_for_rehearsal`'s order (the one list of them)."""
+    return (*dec, regs.ist, regs.work, regs.wire, law.state)
 
 
 class TickArrays:
