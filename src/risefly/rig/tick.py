@@ -364,7 +364,7 @@ def rig_tick(tag, data, dec, regs, law, model, um):  # noqa: C901
 
 @kernel
 def _copy_flat(dst, src):
-    """Copy ``src`` into ``dst``, two C-contiguous arrays of one shape (a loop: ``dst[:] = src`` took 4 s to compile)."""
+    """Copy ``src`` into ``dst``, C-contiguous arrays of one shape (a loop: ``dst[:] = src`` compiled for 4 s)."""
     d = dst.reshape(dst.size)
     s = src.reshape(src.size)
     for i in range(d.size):
