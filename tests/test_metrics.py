@@ -61,3 +61,16 @@ def test_metrics_with_full_weights_and_strided_columns_match_their_definitions()
     assert m.std_input["a"] == pytest.approx(np.std(u[:, 0]), rel=1e-12)
     assert m.ss_error["q"] == pytest.approx(np.mean(np.abs(y[-500:, 1])), rel=1e-12)  # 5 s window > 5 s record
     assert compute_metrics(_record(np.ascontiguousarray(y), np.ascontiguousarray(u), dt=0.01), Q=Q, R=R) == m
+
+
+@pytest.mark.parametrize("N", [1, 3, 4, 255, 257, 1030])  # the block's four-sample runs and remainders
+def test_steady_state_window_is_the_samples_of_its_last_seconds(N):
+    rng = np.random.default_rng(N)
+    e, u = rng.normal(size=(N, 2)), rng.normal(size=(N, 2))
+    rec = _record(e, u, dt=0.01)
+    for window in (0.0, 0.004, 0.05, 1.0, 100.0):
+        tail = rec.t >= rec.t[-1] - window + 0.005
+        want = np.mean(np.abs(e[tail]), axis=0) if tail.any() else np.abs(e[-1])  # none: the last sample
+        m = compute_metrics(rec, ss_window=window)
+        assert [m.ss_error["p"], m.ss_error["q"]] == pytest.approx(want, rel=1e-13), (N, window)
+        assert m.std_error["q"] == pytest.approx(np.std(e[:, 1]), rel=1e-12, abs=1e-15)

@@ -105,11 +105,9 @@ def compute_metrics(
         raise InputError("the record is empty: nothing to measure")
     Qm = _weights(Q, p, "Q")
     Rm = _weights(R, q, "R")
-    tail = rec.t >= rec.t[-1] - ss_window + 0.5 * rec.dt
-    if not tail.any():
-        tail[-1] = True
-    out = np.empty(3 * (p + q) + 2 * p + 1)
-    _record_sums(y, y_m, u, tail, Qm, Rm, out)
+    t = np.asarray(rec.t, dtype=float)
+    out = np.empty(3 * (p + q) + 2 * p + 2)
+    _record_sums(y, y_m, u, t, t[-1] - ss_window + 0.5 * rec.dt, Qm, Rm, out)
     c = p + q
     sq, m2 = out[:c] / N, out[2 * c : 3 * c] / N
 
@@ -118,14 +116,14 @@ def compute_metrics(
 
     return Metrics(
         rms_error=per(rec.outputs, np.sqrt(sq[:p])),
-        ss_error=per(rec.outputs, out[3 * c + p : 3 * c + 2 * p] / np.count_nonzero(tail)),
+        ss_error=per(rec.outputs, out[3 * c + p : 3 * c + 2 * p] / out[-1]),
         std_error=per(rec.outputs, np.sqrt(m2[:p])),
         mse=per(rec.outputs, sq[:p]),
         rms_reference=per(rec.outputs, np.sqrt(out[3 * c : 3 * c + p] / N)),
         rms_input=per(rec.inputs, np.sqrt(sq[p:])),
         std_input=per(rec.inputs, np.sqrt(m2[p:])),
-        J=0.5 * rec.dt * float(out[-1]),
-        mse_mean=float(np.mean(sq[:p])),
+        J=0.5 * rec.dt * float(out[-2]),
+        mse_mean=float(sq[:p].sum() / p),  # np.mean's own sum and division, without its 5 us of dispatch
     )
 
 
@@ -162,12 +160,13 @@ def fold_signal(acc, mean_at, m2_at, sq_at, block, row, nb, count):
 
 
 @loop
-def _record_sums(y, y_m, u, tail, Q, R, out):
+def _record_sums(y, y_m, u, t, t_from, Q, R, out):
     """The sums of :func:`compute_metrics` over a record of N samples, p outputs and q inputs.
 
     ``out`` receives, per channel c of e = y - y_m (3.2), then of u: sum c^2 [p + q] for
     (7.2)-(7.3), mean c [p + q], sum (c - mean c)^2 [p + q] for (7.4)-(7.5); then sum y_m^2 [p],
-    sum |e| over the samples where ``tail`` [p], and sum_k e_k^T Q e_k + u_k^T R u_k of (4.7)-(4.8)
+    sum |e| over the steady-state window [p] (the samples with t >= ``t_from``, or the last one when
+    there is none), sum_k e_k^T Q e_k + u_k^T R u_k of (4.7)-(4.8) [1] and the window's samples
     [1]. The engine's algorithm (:func:`fold_signal`): the record's rows are copied by blocks of
     :data:`BLOCK` samples into signal-major rows, whose sums vectorise; means and squared
     deviations are combined block by block (Chan, Golub and LeVeque), so no E[c^2] - E[c]^2
@@ -184,22 +183,36 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
     for i in range(q):
         for j in range(q):
             cross = cross or (i != j and R[i, j] != 0.0)
-    # rows: e (p), u (q), y_m (p), the tail mask; local accumulators in ``out``'s order
+    # rows: e (p), u (q), y_m (p), the window's mask; local accumulators in ``out``'s order
     blk = np.empty((c + p + 1, BLOCK))
     acc = np.zeros(3 * c)
     ym_sq = np.zeros(p)
     tail_abs = np.zeros(p)
     J = 0.0
+    n_tail = 0.0
     for k0 in range(0, N, BLOCK):
         nb = min(BLOCK, N - k0)
-        for r in range(nb):
+        # four samples a time (constant trip counts: a signal row gets runs of four stores, one SIMD
+        # store): the copy is 30 % faster than one sample a time (performance page); then the rest
+        n4 = nb - nb % 4
+        for r0 in range(0, n4, 4):
+            for i in range(p):
+                for j in range(4):
+                    blk[i, r0 + j] = y[k0 + r0 + j, i] - y_m[k0 + r0 + j, i]
+                    blk[c + i, r0 + j] = y_m[k0 + r0 + j, i]
+            for i in range(q):
+                for j in range(4):
+                    blk[p + i, r0 + j] = u[k0 + r0 + j, i]
+            for j in range(4):
+                blk[c + p, r0 + j] = 1.0 if t[k0 + r0 + j] >= t_from else 0.0
+        for r in range(n4, nb):
             k = k0 + r
             for i in range(p):
                 blk[i, r] = y[k, i] - y_m[k, i]
                 blk[c + i, r] = y_m[k, i]
             for i in range(q):
                 blk[p + i, r] = u[k, i]
-            blk[c + p, r] = 1.0 if tail[k] else 0.0
+            blk[c + p, r] = 1.0 if t[k] >= t_from else 0.0
         for ch in range(c):
             fold_signal(acc, c + ch, 2 * c + ch, ch, blk, ch, nb, k0 + nb)
         for i in range(p):
@@ -210,6 +223,8 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
                 sa += blk[c + p, r] * abs(blk[i, r])
             ym_sq[i] += s2
             tail_abs[i] += sa
+        for r in range(nb):
+            n_tail += blk[c + p, r]
         if cross:
             for i in range(c):
                 for j in range(i):
@@ -223,6 +238,10 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
                         for r in range(nb):
                             s2 += blk[i, r] * blk[j, r]
                         J += w * s2
+    if n_tail == 0.0:  # a window shorter than a sample: the last sample
+        n_tail = 1.0
+        for i in range(p):
+            tail_abs[i] = abs(y[N - 1, i] - y_m[N - 1, i])
     for i in range(p):
         J += Q[i, i] * acc[i]
         out[3 * c + i] = ym_sq[i]
@@ -232,6 +251,7 @@ def _record_sums(y, y_m, u, tail, Q, R, out):
     for i in range(3 * c):
         out[i] = acc[i]
     out[3 * c + 2 * p] = J
+    out[3 * c + 2 * p + 1] = n_tail
 
 
 def _from_stream(rec: SimulationRecord, Q: object, R: object, ss_window: float) -> Metrics:
