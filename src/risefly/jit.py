@@ -21,6 +21,8 @@ from __future__ import annotations
 from typing import Any
 
 from numba import njit
+from numba.core import types
+from numba.extending import intrinsic
 
 from risefly.cachelock import install
 
@@ -60,6 +62,32 @@ def held(a):
 #: :meth:`risefly.controllers.layout.Layout.index_function`): they have no source file, so they are
 #: not cached on their own, and are inlined at numba's IR level into the cached functions that call them.
 generated_helper = njit(nogil=True, inline="always")
+
+
+#: The vector width :func:`wide_vectors` asks of LLVM [bits].
+WIDE_BITS = 512
+
+
+@intrinsic
+def wide_vectors(typingctx):
+    """Nothing at run time: LLVM may use :data:`WIDE_BITS`-bit vectors in the function that calls it.
+
+    LLVM vectorises for 256-bit registers on most AVX-512 processors (its tuning for the clock
+    they lose on wide instructions); the batched engine's lane loops (64 lanes, a constant) run
+    10 % faster in 512-bit ones on an AVX-512 Xeon, bit for bit the same lanes (measured: the
+    performance page), where the single-run loop's short loops ran 15 % slower. So the function
+    asks for it itself, through the ``"prefer-vector-width"`` attribute, instead of the whole
+    process. A machine without AVX-512 is not affected (its widest vectors stay 256 bits). A kernel
+    that LLVM inlines (:data:`kernel`) is vectorised before it is inlined: it must call this too.
+    """
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        attrs = builder.function.attributes
+        # llvmlite's attribute set accepts only attribute names; LLVM reads this key-value one
+        set.add(attrs, f'"prefer-vector-width"="{WIDE_BITS}"')
+        return context.get_dummy_value()
+
+    return types.none(), codegen
 
 
 def specialisation(dispatcher: Any, *args: Any) -> Any:

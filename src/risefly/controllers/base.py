@@ -54,6 +54,9 @@ class Controller(ABC):
     reads: ClassVar[frozenset[str]] = frozenset()
     #: Whether it can fly a black-box plant (JSBSim aircraft, a rig): false for a tuning law.
     flyable: ClassVar[bool] = True
+    #: Whether its batched lanes ask for the machine's widest vectors (:func:`risefly.jit.wide_vectors`):
+    #: measured per law, as the lane count was (false where 512-bit lanes ran slower).
+    wide_lanes: ClassVar[bool] = True
     #: The compiled kernel ``step(params, state, t, dt, e, y, y_m, ref, x, u)``.
     kernel: ClassVar[Any] = None
     #: Fields of :meth:`params` and of the state vector.

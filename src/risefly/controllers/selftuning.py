@@ -133,6 +133,7 @@ class SelfTuningRobustController(RobustController):
 
     name = "robust_selftuning"
     kind = 8
+    wide_lanes = False  # its lanes ran 5 % slower in 512-bit vectors (the performance page)
     kernel = selftuning_step
     param_layout = PARAMS
     state_layout = STATE

@@ -46,7 +46,7 @@ from risefly.engine.kernel import (
     _row_of,
     run_loop,
 )
-from risefly.jit import FAST, exact_helper, held, kernel, lane, loop
+from risefly.jit import FAST, exact_helper, held, kernel, lane, loop, wide_vectors
 from risefly.montecarlo.lanegen import LANES, lanes_for
 from risefly.noise import noise_sample
 
@@ -109,6 +109,7 @@ def _plant_derivative(xs, dg, u, ts, Av, Ar, Ac, Bv, Br, Bc, nl, gvec, gp, gust_
     A kernel, inlined at its five call sites: called, it cost the reference counting of its array
     arguments at every stage of every sample (4 % of a robust Osprey batch, measured).
     """
+    wide_vectors()  # vectorised before it is inlined: its lane loops ask for wide vectors themselves
     n = xs.shape[0]
     for i in range(n):
         for ll in range(L):
@@ -262,6 +263,7 @@ def run_batch(plant, law, options, out):
     and what is shared; J is formed afterwards from the means and squared deviations. The law runs
     across lanes by its generated lanes (:func:`lane_step`).
     """
+    wide_vectors()  # the lane loops in 512-bit vectors where the machine has them (risefly.jit)
     Avals, Ar, Ac, Bvals, Br, Bc, C, nl, gvec, gpar, dvec, dwin, nstd, nseed, x0 = plant
     cparams = law.params
     cstate0 = law.state0
