@@ -261,7 +261,7 @@ def _from_stream(rec: SimulationRecord, Q: object, R: object, ss_window: float) 
     relative); means and squared deviations by blocks combined pairwise (Chan, Golub and LeVeque);
     J = dt/2 (tr(Q See) + tr(R Suu)) with See, Suu the sums of e e^T, u u^T, so any weights apply
     afterwards; the steady-state window from the ring of the last samples' e, selected exactly as
-    the record's ``tail`` below.
+    a record's in :func:`_record_sums` (t >= t_last - window + dt/2, else the last sample).
     """
     st = rec.stream
     N, dt = st["count"], st["dt"]
