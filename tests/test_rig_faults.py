@@ -25,14 +25,26 @@ T_NS = 1e9 / RATE
 #: checked as one period plus this allowance for the link.
 LINK_NS = 1e6
 K = 5  # silent_ticks
+#: The overrun budget of the overrun test. The others run with no budget: a shared virtual machine's
+#: host stalls the vCPU for 30-45 ms now and then (bench_rig's bare loop measures it), which at 200 Hz
+#: spends 5 ticks, and a test of another fault must see that fault, not an overrun.
+OVERRUN_BUDGET = 5
+
+
+def _scenario(tmp, budget):
+    return rig_scenario(
+        tmp, rate=RATE, arm_after=20, stop_hold=0.1, silent_ticks=K, max_bad_frames=3, max_missed_ticks=budget
+    )
 
 
 @pytest.fixture(scope="module")
 def scen(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("rigfaults")
-    return rig_scenario(
-        tmp, rate=RATE, arm_after=20, stop_hold=0.1, silent_ticks=K, max_bad_frames=3, max_missed_ticks=5
-    )
+    return _scenario(tmp_path_factory.mktemp("rigfaults"), 10**9)
+
+
+@pytest.fixture(scope="module")
+def scen_budget(tmp_path_factory):
+    return _scenario(tmp_path_factory.mktemp("rigoverrun"), OVERRUN_BUDGET)
 
 
 def _fault_run(scen, tmp_path, fault, *run_args):
@@ -126,7 +138,8 @@ def test_non_finite_controller_output(tmp_path):
     _check_log(log)
 
 
-def test_overrun_budget(scen, tmp_path):
+def test_overrun_budget(scen_budget, tmp_path):
+    scen = scen_budget
     emu = Emulator(scen, tmp_path)
     log = tmp_path / "run.rflog"
     try:
