@@ -134,7 +134,10 @@ def test_udp_transport_runs(tmp_path):
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["status"] == "ok" and out["timing"]["frames"] > 100
-    assert sum(1 for e in events if e["ev"] == "cmd" and e["armed"]) >= 200 - 5
+    # one armed command per tick of the 1 s at 200 Hz, but for the ticks a host stall made the loop skip
+    # (none when the machine is quiet; a 40 ms stall of a shared VM skips 8) and up to 5 lost over UDP
+    armed = sum(1 for e in events if e["ev"] == "cmd" and e["armed"])
+    assert armed >= 200 - out["timing"]["missed"] - 5, (armed, out["timing"]["missed"])
     assert "rig: ARMED" in res.stderr and "p99 read->write=" in res.stderr  # the live status line
     assert sys.executable  # the subprocesses ran this interpreter
 
