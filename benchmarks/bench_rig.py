@@ -168,47 +168,42 @@ def echo_loop(rate: float, seconds: float) -> tuple[float, int, list[float]]:
     return float(out[0]), int(out[1]), [float(v) for v in out[2:]]
 
 
-def bare_tick(n: int = 3000) -> dict[str, float]:
-    """The compiled tick alone (bench_tick.py's), each call after a 1 ms sleep as in a 1 kHz loop [us]."""
+def _quantiles(t) -> dict[str, float]:
     import numpy as np
 
-    from bench_tick import armed_loop, compiled_tick, frames, timed
-
-    loop = armed_loop()
-    t = timed(compiled_tick(loop), frames(n, int(loop.rig.arm_after) + 1), 1e-3)
     return {k: float(np.percentile(t, q)) for k, q in (("p50", 50), ("p99", 99), ("p99.9", 99.9))} | {
-        "max": float(t.max())
+        "max": float(np.max(t))
     }
 
 
+def bare_tick(n: int = 3000) -> dict[str, float]:
+    """The compiled tick alone (bench_tick.py's), each call after a 1 ms sleep as in a 1 kHz loop [us]."""
+    from bench_tick import armed_loop, compiled_tick, frames, timed
+
+    loop = armed_loop()
+    return _quantiles(timed(compiled_tick(loop), frames(n, int(loop.rig.arm_after) + 1), 1e-3))
+
+
 def rehearsed_tick(n: int = 3000) -> dict[str, float]:
-    """The compiled tick after the runner's wait: a sleep to ``SPIN_S`` before the deadline, a spin, the
-    rehearsal (:meth:`risefly.rig.loop.RigLoop.rehearse`) ``REHEARSE_S`` before it, the spin to it [us]."""
+    """The compiled tick after the runner's own wait for a deadline 1 ms away [us].
+
+    The wait is :meth:`risefly.rig.loop.RigLoop.wait_until`: a sleep, a spin, and the rehearsal of
+    the tick ``REHEARSE_S`` before the deadline."""
     import numpy as np
 
     from bench_tick import armed_loop, compiled_tick, frames
-    from risefly.rig.loop import REHEARSE_S
 
     loop = armed_loop()
     tick = compiled_tick(loop)
-    clock, spin_ns, lead = time.perf_counter_ns, int(SPIN_S * 1e9), int(REHEARSE_S * 1e9)
+    clock = time.perf_counter_ns
     out, last = np.empty(n), b""
     for k, data in enumerate(frames(n, int(loop.rig.arm_after) + 1)):
-        deadline = clock() + 1_000_000
-        time.sleep((deadline - clock() - spin_ns) * 1e-9)
-        while clock() < deadline - lead:
-            pass
-        loop.rehearse(last)
-        while clock() < deadline:
-            pass
+        loop.wait_until(clock() + 1_000_000, last)
         t = clock()
         tick(data)
         out[k] = clock() - t
         last = data
-    out *= 1e-3
-    return {k: float(np.percentile(out, q)) for k, q in (("p50", 50), ("p99", 99), ("p99.9", 99.9))} | {
-        "max": float(out.max())
-    }
+    return _quantiles(out * 1e-3)
 
 
 def bare_loop(rate: float, seconds: float) -> tuple[float, int, float]:

@@ -171,6 +171,7 @@ class RigLoop:
         self.scen, self.rig, self.link = scenario, rig, link
         self.lockstep, self.status = lockstep, status
         self.spin_ns = int(spin_s * NS_PER_S)
+        self.rehearse_ns = min(int(REHEARSE_S * NS_PER_S), self.spin_ns)
         if backend not in ("numba", "c"):
             raise InputError(f"unknown backend {backend!r}: use numba or c")
         self.backend = backend
@@ -303,9 +304,8 @@ class RigLoop:
         shadow_dec = tk.Decoding(*c[:4])
         shadow_regs = regs._replace(ist=c[4], work=c[5], wire=c[6])
         tick_args = (shadow_dec, shadow_regs, law._replace(state=c[7]), model, um)
-        if tk.rehearsed_arrays(*tick_args[:3]) != c or any(
-            typeof(a) != typeof(b) for a, b in zip(real, c, strict=True)
-        ):
+        placed = all(a is b for a, b in zip(tk.rehearsed_arrays(*tick_args[:3]), c, strict=True))
+        if not placed or any(typeof(a) != typeof(b) for a, b in zip(real, c, strict=True)):
             raise AssertionError("the rehearsal's copies are not the tick's arrays' own copies")
         return specialisation(tk.copy_for_rehearsal, real, c), (real, c), tick_args
 
@@ -325,6 +325,25 @@ class RigLoop:
         copy, copy_args, tick_args = self._rehearsal
         copy(*copy_args)
         self._rig_tick(self.tag, data if type(data) is bytes else bytes(data), *tick_args)
+
+    def wait_until(self, deadline: int, data: bytes) -> int:
+        """Wait for ``deadline`` [ns, ``time.perf_counter_ns``]; the wake-up time.
+
+        A sleep to ``spin_s`` before it, then a busy-wait, in which the tick is rehearsed on the
+        last read's ``data`` ``REHEARSE_S`` before the deadline (:meth:`rehearse`; skipped when the
+        loop woke with less than half of that left).
+        """
+        now = time.perf_counter_ns()
+        if deadline - now > self.spin_ns:
+            time.sleep((deadline - now - self.spin_ns) / NS_PER_S)
+        if self._rehearsal is not None:
+            while time.perf_counter_ns() < deadline - self.rehearse_ns:
+                pass
+            if deadline - time.perf_counter_ns() > self.rehearse_ns // 2:
+                self.rehearse(data)
+        while time.perf_counter_ns() < deadline:
+            pass
+        return time.perf_counter_ns()
 
     def _c_sample(self) -> None:
         """The exported C's sample at t = k dt on y (fills u_cmd, u_sat, y_m, advances x_m)."""
@@ -368,8 +387,7 @@ class RigLoop:
         tick = missed = last_status = 0
         stop_at: int | None = None
         link_error = ""
-        rehearse, data = self._rehearsal is not None, b""
-        rehearse_ns = min(int(REHEARSE_S * NS_PER_S), self.spin_ns)
+        data = b""  # the last read's bytes, which the next rehearsal feeds the tick
 
         gc.collect()  # tens of ms with numba loaded: before the first deadline, not after
         gc.freeze()
@@ -398,17 +416,7 @@ class RigLoop:
             while True:
                 # ---- wait for the deadline: sleep, then spin
                 if not self.lockstep:
-                    now = time.perf_counter_ns()
-                    if deadline - now > self.spin_ns:
-                        time.sleep((deadline - now - self.spin_ns) / NS_PER_S)
-                    if rehearse:  # REHEARSE_S before the deadline (skipped when woken late)
-                        while time.perf_counter_ns() < deadline - rehearse_ns:
-                            pass
-                        if deadline - time.perf_counter_ns() > rehearse_ns // 2:
-                            self.rehearse(data)
-                    while time.perf_counter_ns() < deadline:
-                        pass
-                    wake = time.perf_counter_ns()
+                    wake = self.wait_until(deadline, data)
                     late = (wake - deadline) // period
                 else:  # lockstep: answer each frame as it comes
                     if not ist[tk.I.pending] and not self.link.wait(max(rig.silent_ticks * self.dt, LOCKSTEP_WAIT_S)):
