@@ -676,16 +676,15 @@ def _law_module(cls: Any, width: int) -> tuple[str, str, int]:
 
     The entry ``lanes_<name>`` is a kernel with the lane count (``width``) a constant, so its lane
     loops are whole SIMD vectors (as wide as the machine has, :func:`risefly.jit.wide_vectors`,
-    unless the law's ``wide_lanes`` is false);
-    the kernels it calls are inlined into it, and it into the batched
-    loop (a call of its own cost the loop's reference counting of its ten array arguments per
-    sample: 7 % of a robust Osprey batch, measured).
+    unless the law's ``wide_lanes`` is false); the kernels it calls are inlined into it, and it into
+    the batched loop (a call of its own cost the loop's reference counting of its ten array
+    arguments per sample: 7 % of a robust Osprey batch, measured).
     """
     gen = _Generator()
     name, rows = gen.function(kernel_source(cls.kernel), KERNEL_KINDS)
     args = "params, state, t, dt, e, y, ym, ref, x, u, scr"
     entry = f"lanes_{cls.name}"
-    wide = ["    wide_vectors()"] if getattr(cls, "wide_lanes", True) else []
+    wide = ["    wide_vectors()"] if cls.wide_lanes else []
     extra = ["", "", "@kernel", f"def {entry}({args}):", *wide, f"    {name}({args}, {int(width)})"]
     return gen.module_text(f"Lanes of {cls.name}, derived from its kernel ({width} lanes).", extra), entry, rows
 
